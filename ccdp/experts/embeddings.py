@@ -1,0 +1,60 @@
+"""Building blocks shared by the denoisers: time embedding, FiLM, activations."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+ACTIVATIONS = {"mish": nn.Mish, "silu": nn.SiLU}
+
+
+def sinusoidal_embedding(t: torch.Tensor, dim: int, max_period: float = 10000.0) -> torch.Tensor:
+    """Transformer-style sinusoidal embedding of the diffusion step k: ``[B] -> [B, dim]``.
+
+    ``[sin(k ω_j), cos(k ω_j)]`` with ``ω_j = max_period^(-j / (dim/2 - 1))``;
+    an odd ``dim`` is padded with one zero.
+    """
+    half = dim // 2
+    scale = math.log(max_period) / max(half - 1, 1)
+    freqs = torch.exp(-scale * torch.arange(half, device=t.device, dtype=torch.float32))
+    angles = t.to(torch.float32)[:, None] * freqs[None, :]
+    emb = torch.cat([angles.sin(), angles.cos()], dim=-1)
+    if dim % 2:
+        emb = torch.nn.functional.pad(emb, (0, 1))
+    return emb
+
+
+class TimeEmbedding(nn.Module):
+    """k -> sinusoidal(k) -> Linear -> Mish -> Linear: ``[B] -> [B, dim]`` (Chi et al.)."""
+
+    def __init__(self, dim: int, hidden_factor: int = 4):
+        super().__init__()
+        self.dim = dim
+        self.mlp = nn.Sequential(
+            nn.Linear(dim, dim * hidden_factor), nn.Mish(), nn.Linear(dim * hidden_factor, dim)
+        )
+
+    def forward(self, t: torch.Tensor) -> torch.Tensor:
+        return self.mlp(sinusoidal_embedding(t, self.dim))
+
+
+class FiLM(nn.Module):
+    """Feature-wise linear modulation (Perez et al. 2018): ``x (1 + γ(c)) + β(c)``.
+
+    ``x`` is ``[B, F]`` or ``[B, F, L]`` (features on dim 1); ``c`` is ``[B, cond_dim]``.
+    The ``1 +`` keeps an untrained layer close to the identity.
+    """
+
+    def __init__(self, cond_dim: int, num_features: int):
+        super().__init__()
+        self.num_features = num_features
+        self.proj = nn.Linear(cond_dim, 2 * num_features)
+
+    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        scale, shift = self.proj(cond).chunk(2, dim=-1)
+        extra = (1,) * (x.ndim - 2)
+        scale = scale.reshape(*scale.shape, *extra)
+        shift = shift.reshape(*shift.shape, *extra)
+        return x * (1 + scale) + shift

@@ -1,0 +1,38 @@
+"""TensorDict keys shared by every ccdp module.
+
+One place for every key, so that experts, composers, the policy, the failure
+memory and the tasks agree without scattering string literals.
+"""
+
+# Diffusion
+NOISY_ACTION = "noisy_action"  # a^k: the noisy action chunk [B, L, D] (normalized space)
+TIMESTEP = "timestep"  # k: training timestep [B] (long), in [0, T-1]
+EPS = "eps"  # ε: predicted noise [B, L, D]
+
+# Environment / policy
+ACTION = "action"  # executed chunk [B, p, D] (env units)
+ACTION_CHUNK = "action_chunk"  # predicted chunk [B, L, D] (env units), written by the policy
+OBSERVATION = "observation"  # x_t [B, d_x]
+HISTORY = "history"  # h_t^H flattened [B, H * (d_a + d_x)]
+REGION = "region"  # DP* region / mode label one-hot [B, R]
+FAILURE = "failure"  # bool [B, 1]: the attempt that just ended failed
+SUCCESS = "success"  # bool [B, 1]: the task is solved
+ATTEMPT = "attempt"  # long [B, 1]: attempts made so far in this episode
+FINAL_STATE = "final_state"  # the state an attempt reached [B, d_f] (key feature source)
+PRIMITIVE = "primitive"  # one-hot primitive label of the executed attempt [B, P]
+IMPLICIT_OK = "implicit_ok"  # bool [B, 1]: this attempt respected the implicit objective
+DIVERGED = "diverged"  # bool [B, 1]: the sampler produced a non-finite / clipped-out sample
+
+# Failure memory
+FAILURES = "failures"
+FAILURE_FEATURES = (FAILURES, "features")  # z_i [B, N_max, d_z]
+FAILURE_MASK = (FAILURES, "mask")  # bool [B, N_max]
+
+# Condition names a recipe may use, and the key each one reads.
+CONDITION_KEYS = {
+    "observation": OBSERVATION,
+    "history": HISTORY,
+    "region": REGION,
+    "failure": FAILURE,
+}
+MODE = "mode"  # long [B]: the demonstrator's mode label (goal, mechanism, primitive)

@@ -1,0 +1,319 @@
+"""The batched MuJoCo task environment that every ccdp task derives from.
+
+A task is a TorchRL :class:`~torchrl.envs.EnvBase` over B independent MuJoCo
+scenes stepped in one process (one ``MjModel`` copy and one ``MjData`` per
+scene, so hidden parameters may change the model itself: a button's position,
+a door's free joint).
+
+One env step executes one action chunk of ``p`` waypoints (the policy predicts
+``L`` and the env executes the first ``p``) through the task's controller and
+physics substeps, then asks the task what the physical state means:
+
+- ``success``: the task is solved (the episode terminates);
+- ``failure``: the attempt that just ended failed (the robot then returns to
+  its rest pose and the episode goes on until the attempt budget is spent);
+- ``final_state``: the state the attempt reached (a key-feature source);
+- optional ``implicit_ok``: whether this attempt respected the task's implicit
+  objective.
+
+Subclasses implement the per-scene hooks below (``sample_scenario``,
+``apply_scenario``, ``observe``, ``execute``, ``outcome``, ``demonstrate``);
+the base class owns specs, seeding, partial resets, attempt counting and the
+history buffer h_t^H = [a_{t-H:t-1}, x_{t-H:t-1}].
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from ccdp import keys
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+import mujoco  # noqa: E402  (MUJOCO_GL must be set before the import)
+
+ASSETS = Path(__file__).parent / "assets"
+
+
+@dataclasses.dataclass
+class Outcome:
+    """What the physics says about the chunk that was just executed in one scene."""
+
+    success: bool  # the task is solved
+    attempt_over: bool  # this chunk ended an attempt (success or failure)
+    final_state: np.ndarray  # the state the attempt reached [d_f]
+    implicit_ok: bool = True  # the attempt respected the implicit objective
+    primitive: int | None = None  # the primitive label executed (tasks that have one)
+
+    @property
+    def failure(self) -> bool:
+        return self.attempt_over and not self.success
+
+
+@dataclasses.dataclass
+class Demonstration:
+    """One chunk of the scripted demonstrator: L waypoints and its mode label."""
+
+    chunk: np.ndarray  # [L, d_a], env units
+    mode: int = 0
+
+
+class TaskEnv(EnvBase):
+    """Base class of ccdp's MuJoCo tasks (see the module docstring).
+
+    Class attributes a task sets:
+        name, asset (MJCF file in ``ccdp/tasks/assets``), action_dim, obs_dim,
+        final_state_dim, action_low / action_high (per action dimension),
+        default_history / default_predict / default_execute (H, L, p),
+        default_budget (attempts per episode), num_modes (demonstrator mode
+        labels, 0 if none), num_primitives (0 if none), has_implicit_objective.
+    """
+
+    name: ClassVar[str] = ""
+    asset: ClassVar[str] = ""
+    action_dim: ClassVar[int]
+    obs_dim: ClassVar[int]
+    final_state_dim: ClassVar[int]
+    action_low: ClassVar[tuple[float, ...]]
+    action_high: ClassVar[tuple[float, ...]]
+    default_history: ClassVar[int] = 0
+    default_predict: ClassVar[int] = 1
+    default_execute: ClassVar[int] = 1
+    default_budget: ClassVar[int] = 5
+    num_modes: ClassVar[int] = 0
+    num_primitives: ClassVar[int] = 0
+    has_implicit_objective: ClassVar[bool] = False
+    demo_args: ClassVar[dict] = {}  # task_args under which the demonstrator records
+
+    def __init__(
+        self,
+        batch_size: int = 1,
+        seed: int = 0,
+        *,
+        history: int | None = None,
+        predict: int | None = None,
+        execute: int | None = None,
+        max_attempts: int | None = None,
+        device: str = "cpu",
+        **task_args: Any,
+    ):
+        super().__init__(batch_size=torch.Size([batch_size]), device=device)
+        self.history_len = self.default_history if history is None else int(history)
+        self.predict_len = self.default_predict if predict is None else int(predict)
+        self.execute_len = self.default_execute if execute is None else int(execute)
+        self.max_attempts = self.default_budget if max_attempts is None else int(max_attempts)
+        if not 1 <= self.execute_len <= self.predict_len:
+            raise ValueError(f"need 1 <= execute ({self.execute_len}) <= predict ({self.predict_len})")
+        self.task_args = task_args
+        self.configure(**task_args)
+
+        base_model = mujoco.MjModel.from_xml_path(str(ASSETS / self.asset))
+        self.models = [_copy_model(base_model) for _ in range(batch_size)]
+        self.datas = [mujoco.MjData(m) for m in self.models]
+        self.scenarios: list[Any] = [None] * batch_size
+        self._attempts = np.zeros(batch_size, dtype=np.int64)
+        self._hist_actions = np.zeros((batch_size, self.history_len, self.action_dim))
+        self._hist_states = np.zeros((batch_size, self.history_len, self.obs_dim))
+        self._make_specs()
+        self._set_seed(seed)
+
+    # ------------------------------------------------------------------ hooks
+    def configure(self, **task_args: Any) -> None:
+        """Task-specific keyword arguments (``task_args`` of a recipe)."""
+        if task_args:
+            raise TypeError(f"{self.name} takes no task arguments, got {sorted(task_args)}")
+
+    def sample_scenario(self, rng: np.random.Generator) -> Any:
+        """Draw the hidden parameters of one scenario."""
+        raise NotImplementedError
+
+    def apply_scenario(self, i: int, scenario: Any) -> None:
+        """Write a scenario into scene ``i`` (model and data) and put the robot at rest."""
+        raise NotImplementedError
+
+    def observe(self, i: int) -> np.ndarray:
+        """The observable state x_t of scene ``i`` [obs_dim] (no hidden parameters)."""
+        raise NotImplementedError
+
+    def execute(self, i: int, chunk: np.ndarray) -> np.ndarray:
+        """Track the waypoints ``chunk`` [p, d_a] in scene ``i``; return the state after each [p, obs_dim]."""
+        raise NotImplementedError
+
+    def outcome(self, i: int) -> Outcome:
+        """Read the physical state of scene ``i`` after a chunk."""
+        raise NotImplementedError
+
+    def begin_attempt(self, i: int) -> None:
+        """Return the robot of scene ``i`` to its rest pose after a failed attempt."""
+
+    def rest_action(self, i: int) -> np.ndarray:
+        """The action that holds scene ``i``'s robot where it is (fills the history at reset)."""
+        return np.zeros(self.action_dim)
+
+    def demonstrate(self, i: int, predict: int) -> Demonstration:
+        """The scripted demonstrator: a successful chunk of ``predict`` waypoints, seeing the hidden scenario."""
+        raise NotImplementedError
+
+    # -------------------------------------------------------------- sizes
+    @property
+    def history_dim(self) -> int:
+        return self.history_len * (self.action_dim + self.obs_dim)
+
+    @classmethod
+    def condition_dims(cls, history: int, predict: int) -> dict[str, int]:
+        """Flat dims of the conditions this task provides for a horizon (H, L)."""
+        dims = {"observation": cls.obs_dim}
+        if history > 0:
+            dims["history"] = history * (cls.action_dim + cls.obs_dim)
+        if cls.num_modes:
+            dims["region"] = cls.num_modes
+        return dims
+
+    @classmethod
+    def key_feature_dims(cls, predict: int) -> dict[str, int]:
+        """Flat dims of the failure key features z(.) this task supports."""
+        dims = {"action": predict * cls.action_dim, "final_state": cls.final_state_dim}
+        if cls.num_primitives:
+            dims["primitive"] = cls.num_primitives
+        if cls.num_modes:
+            dims["region"] = cls.num_modes
+        return dims
+
+    # -------------------------------------------------------------- specs
+    def _make_specs(self) -> None:
+        B = self.batch_size
+        flag = lambda: Binary(n=1, shape=(*B, 1), dtype=torch.bool)  # noqa: E731
+        obs = {
+            keys.OBSERVATION: Unbounded(shape=(*B, self.obs_dim)),
+            keys.SUCCESS: flag(),
+            keys.FAILURE: flag(),
+            keys.IMPLICIT_OK: flag(),
+            keys.ATTEMPT: Unbounded(shape=(*B, 1), dtype=torch.long),
+            keys.FINAL_STATE: Unbounded(shape=(*B, self.final_state_dim)),
+        }
+        if self.history_len:
+            obs[keys.HISTORY] = Unbounded(shape=(*B, self.history_dim))
+        if self.num_primitives:
+            obs[keys.PRIMITIVE] = Unbounded(shape=(*B, self.num_primitives))
+        self.observation_spec = Composite(obs, shape=B)
+        low = torch.tensor(self.action_low, dtype=torch.float32).expand(*B, self.execute_len, -1)
+        high = torch.tensor(self.action_high, dtype=torch.float32).expand(*B, self.execute_len, -1)
+        self.action_spec = Bounded(low=low.clone(), high=high.clone(), shape=(*B, self.execute_len, self.action_dim))
+        self.reward_spec = Unbounded(shape=(*B, 1))
+        done = lambda: Categorical(n=2, shape=(*B, 1), dtype=torch.bool)  # noqa: E731
+        self.done_spec = Composite(done=done(), terminated=done(), truncated=done(), shape=B)
+
+    # ---------------------------------------------------------- torchrl API
+    def _set_seed(self, seed: int | None) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        B = self.batch_size[0]
+        mask = np.ones(B, dtype=bool)
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict["_reset"].reshape(B).cpu().numpy().astype(bool)
+        for i in np.flatnonzero(mask):
+            self.scenarios[i] = self.sample_scenario(self.rng)
+            mujoco.mj_resetData(self.models[i], self.datas[i])
+            self.apply_scenario(i, self.scenarios[i])
+            mujoco.mj_forward(self.models[i], self.datas[i])
+            self._attempts[i] = 0
+            self._hist_actions[i] = self.rest_action(i)
+            self._hist_states[i] = self.observe(i)
+        zeros = torch.zeros(B, 1, dtype=torch.bool)
+        out = self._observation_td(final_states=np.stack([self._final_state_at_rest(i) for i in range(B)]))
+        out.update({keys.SUCCESS: zeros, keys.FAILURE: zeros.clone(), keys.IMPLICIT_OK: ~zeros,
+                    "done": zeros.clone(), "terminated": zeros.clone(), "truncated": zeros.clone()})
+        if self.num_primitives:
+            out[keys.PRIMITIVE] = torch.zeros(B, self.num_primitives)
+        return out
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        B = self.batch_size[0]
+        actions = tensordict[keys.ACTION].detach().cpu().numpy().astype(np.float64)
+        actions = np.clip(actions, self.action_low, self.action_high)
+        success = np.zeros(B, dtype=bool)
+        failure = np.zeros(B, dtype=bool)
+        implicit = np.ones(B, dtype=bool)
+        final = np.zeros((B, self.final_state_dim))
+        primitive = np.zeros((B, max(self.num_primitives, 1)))
+        for i in range(B):
+            states = self.execute(i, actions[i])
+            self._push_history(i, actions[i], states)
+            result = self.outcome(i)
+            success[i], failure[i], implicit[i] = result.success, result.failure, result.implicit_ok
+            final[i] = result.final_state
+            if result.primitive is not None:
+                primitive[i, result.primitive] = 1.0
+            if result.attempt_over:
+                self._attempts[i] += 1
+            if result.failure and self._attempts[i] < self.max_attempts:
+                self.begin_attempt(i)
+        truncated = ~success & (self._attempts >= self.max_attempts)
+        col = lambda a: torch.as_tensor(a, dtype=torch.bool).reshape(B, 1)  # noqa: E731
+        out = self._observation_td(final_states=final)
+        out.update({
+            keys.SUCCESS: col(success),
+            keys.FAILURE: col(failure),
+            keys.IMPLICIT_OK: col(implicit),
+            "reward": torch.as_tensor(success, dtype=torch.float32).reshape(B, 1),
+            "terminated": col(success),
+            "truncated": col(truncated),
+            "done": col(success | truncated),
+        })
+        if self.num_primitives:
+            out[keys.PRIMITIVE] = torch.as_tensor(primitive, dtype=torch.float32)
+        return out
+
+    # ------------------------------------------------------------ helpers
+    def _final_state_at_rest(self, i: int) -> np.ndarray:
+        return np.zeros(self.final_state_dim)
+
+    def _push_history(self, i: int, chunk: np.ndarray, states: np.ndarray) -> None:
+        H = self.history_len
+        if H == 0:
+            return
+        self._hist_actions[i] = np.concatenate([self._hist_actions[i], chunk])[-H:]
+        self._hist_states[i] = np.concatenate([self._hist_states[i], states])[-H:]
+
+    def history(self, i: int) -> np.ndarray:
+        """h_t^H of scene ``i``, flattened as [a_{t-H:t-1}, x_{t-H:t-1}]."""
+        return np.concatenate([self._hist_actions[i].reshape(-1), self._hist_states[i].reshape(-1)])
+
+    def _observation_td(self, final_states: np.ndarray) -> TensorDict:
+        B = self.batch_size[0]
+        f32 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731
+        out = TensorDict({
+            keys.OBSERVATION: f32(np.stack([self.observe(i) for i in range(B)])),
+            keys.ATTEMPT: torch.as_tensor(self._attempts.copy(), dtype=torch.long).reshape(B, 1),
+            keys.FINAL_STATE: f32(final_states),
+        }, batch_size=self.batch_size)
+        if self.history_len:
+            out[keys.HISTORY] = f32(np.stack([self.history(i) for i in range(B)]))
+        return out
+
+    # ------------------------------------------------------------ viewing
+    def render(self, i: int = 0, width: int = 480, height: int = 360, camera: str | int = -1) -> np.ndarray:
+        """An RGB picture [H, W, 3] of scene ``i`` (headless: ``MUJOCO_GL=egl``)."""
+        with mujoco.Renderer(self.models[i], height=height, width=width) as renderer:
+            renderer.update_scene(self.datas[i], camera=camera)
+            return renderer.render()
+
+
+def _copy_model(model: "mujoco.MjModel") -> "mujoco.MjModel":
+    import copy
+
+    return copy.deepcopy(model)
+
+
+def settle(model: "mujoco.MjModel", data: "mujoco.MjData", steps: int) -> None:
+    """Advance the physics ``steps`` substeps with the current controls."""
+    mujoco.mj_step(model, data, nstep=steps)
