@@ -1,0 +1,155 @@
+"""Failure memory and failure key features z(.) (paper §IV-B, §IV-C-1).
+
+:class:`FailureMemory` is a TorchRL transform: whenever the env reports
+``failure=True`` for a batch element, it appends the key feature z of the
+failed attempt to ``("failures", "features")`` [B, N_max, d_z] and sets the
+matching ``("failures", "mask")`` entry. The memory is cleared per element at
+reset. When an element has recorded N_max failures, the oldest is dropped
+(a documented policy, not a crash). A step whose sample diverged (the policy
+writes ``diverged=True``) is never recorded as a failure: the failure says
+nothing about the action distribution then.
+
+Key features are functions ``z(step) -> [B, d_z]`` of one transition: the
+root tensordict (what the policy wrote) and the ``next`` tensordict (what the
+env reported). Three are built in, as in the paper:
+
+- ``action``: the failed action chunk a^f (the policy's predicted chunk,
+  flattened, in env units);
+- ``final_state``: the state the attempt reached x^f_T (env units);
+- ``primitive``: the one-hot primitive label the env reports;
+
+plus ``region``, the one-hot region that DP*'s selector chose (DP* only).
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Binary, Composite, Unbounded
+from torchrl.envs import Transform
+
+from ccdp import keys
+from ccdp.errors import RecipeError
+
+KeyFeature = Callable[[TensorDictBase, TensorDictBase], torch.Tensor]
+_KEY_FEATURES: dict[str, KeyFeature] = {}
+
+
+def register_key_feature(name: str) -> Callable[[KeyFeature], KeyFeature]:
+    """Decorator: ``fn(root_td, next_td) -> Tensor[B, d_z]`` becomes the key feature ``name``."""
+
+    def decorate(fn: KeyFeature) -> KeyFeature:
+        _KEY_FEATURES[name] = fn
+        return fn
+
+    return decorate
+
+
+def registered_key_features() -> list[str]:
+    return sorted(_KEY_FEATURES)
+
+
+def key_feature(name: str) -> KeyFeature:
+    if name not in _KEY_FEATURES:
+        raise RecipeError(f"unknown key feature '{name}' (known: {', '.join(registered_key_features())})",
+                          key="failures.feature")
+    return _KEY_FEATURES[name]
+
+
+@register_key_feature("action")
+def _action_feature(root: TensorDictBase, nxt: TensorDictBase) -> torch.Tensor:
+    chunk = root.get(keys.ACTION_CHUNK, None)
+    if chunk is None:
+        chunk = root[keys.ACTION]
+    return chunk.flatten(-2)
+
+
+@register_key_feature("final_state")
+def _final_state_feature(root: TensorDictBase, nxt: TensorDictBase) -> torch.Tensor:
+    return nxt[keys.FINAL_STATE]
+
+
+@register_key_feature("primitive")
+def _primitive_feature(root: TensorDictBase, nxt: TensorDictBase) -> torch.Tensor:
+    return nxt[keys.PRIMITIVE]
+
+
+@register_key_feature("region")
+def _region_feature(root: TensorDictBase, nxt: TensorDictBase) -> torch.Tensor:
+    return root[keys.REGION]
+
+
+class FailureMemory(Transform):
+    """Records the key feature of every failed attempt, per batch element (see module docstring).
+
+    Args:
+        feature: the name of a registered key feature.
+        feature_dim: d_z, its flat size.
+        max_failures: N_max; past it the oldest failure is dropped.
+    """
+
+    def __init__(self, feature: str, feature_dim: int, max_failures: int = 32):
+        super().__init__(in_keys=[], out_keys=[keys.FAILURE_FEATURES, keys.FAILURE_MASK])
+        self.feature = feature
+        self.feature_fn = key_feature(feature)
+        self.feature_dim = int(feature_dim)
+        self.max_failures = int(max_failures)
+        self._features: torch.Tensor | None = None
+        self._mask: torch.Tensor | None = None
+
+    # The memory lives in the transform, like the physics lives in the env.
+    def _ensure(self, batch: int) -> None:
+        if self._features is None or self._features.shape[0] != batch:
+            self._features = torch.zeros(batch, self.max_failures, self.feature_dim)
+            self._mask = torch.zeros(batch, self.max_failures, dtype=torch.bool)
+
+    def _write(self, td: TensorDictBase) -> TensorDictBase:
+        td.set(keys.FAILURE_FEATURES, self._features.clone())
+        td.set(keys.FAILURE_MASK, self._mask.clone())
+        return td
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        batch = tensordict_reset.batch_size[0]
+        self._ensure(batch)
+        reset = None
+        if tensordict is not None:
+            reset = tensordict.get("_reset", None)
+        reset = torch.ones(batch, dtype=torch.bool) if reset is None else reset.reshape(batch).bool()
+        self._features[reset] = 0.0
+        self._mask[reset] = False
+        return self._write(tensordict_reset)
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        batch = next_tensordict.batch_size[0]
+        self._ensure(batch)
+        failed = next_tensordict[keys.FAILURE].reshape(batch).bool()
+        diverged = tensordict.get(keys.DIVERGED, None)
+        if diverged is not None:
+            failed = failed & ~diverged.reshape(batch).bool()
+        if failed.any():
+            z = self.feature_fn(tensordict, next_tensordict).reshape(batch, -1).to(self._features)
+            self.record(failed, z)
+        return self._write(next_tensordict)
+
+    def record(self, failed: torch.Tensor, z: torch.Tensor) -> None:
+        """Append ``z[b]`` for every ``b`` with ``failed[b]``; a full memory drops its oldest entry."""
+        full = self._mask.all(dim=1) & failed
+        if full.any():  # drop oldest: shift left by one
+            self._features[full] = torch.roll(self._features[full], -1, dims=1)
+            self._mask[full] = torch.roll(self._mask[full], -1, dims=1)
+            self._mask[full, -1] = False
+        slot = self._mask.sum(dim=1).clamp(max=self.max_failures - 1)
+        rows = torch.nonzero(failed).flatten()
+        self._features[rows, slot[rows]] = z[rows]
+        self._mask[rows, slot[rows]] = True
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        B = observation_spec.shape
+        observation_spec[keys.FAILURES] = Composite(
+            features=Unbounded(shape=(*B, self.max_failures, self.feature_dim)),
+            mask=Binary(n=self.max_failures, shape=(*B, self.max_failures), dtype=torch.bool),
+            shape=B,
+        )
+        return observation_spec
