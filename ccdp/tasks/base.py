@@ -25,7 +25,6 @@ history buffer h_t^H = [a_{t-H:t-1}, x_{t-H:t-1}].
 from __future__ import annotations
 
 import dataclasses
-import os
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -37,8 +36,7 @@ from torchrl.envs import EnvBase
 
 from ccdp import keys
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-import mujoco  # noqa: E402  (MUJOCO_GL must be set before the import)
+import mujoco  # noqa: E402  (ccdp/__init__.py sets MUJOCO_GL=egl before any mujoco import)
 
 ASSETS = Path(__file__).parent / "assets"
 

@@ -141,7 +141,8 @@ class DoorOpening(TaskEnv):
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self.layout = door_layout()
-        self.verdicts: list[str] = ["closed"] * self.batch_size[0]  # opened / partial / stuck, per scene
+        # the verdict on each scene's last attempt: "opened", "partial", "stuck" ("none" before one)
+        self.verdicts: list[str] = ["none"] * self.batch_size[0]
 
     # ----------------------------------------------------------- scenario
     def sample_scenario(self, rng: np.random.Generator) -> dict:
@@ -152,6 +153,7 @@ class DoorOpening(TaskEnv):
         layout = self.layout
         free = np.arange(len(MECHANISMS)) == scenario["mechanism"]
         self.models[i].jnt_range[layout.mechanism_joints] = np.where(free[:, None], layout.natural_ranges, 0.0)
+        self.verdicts[i] = "none"
         self.begin_attempt(i)
 
     def begin_attempt(self, i: int) -> None:
@@ -160,7 +162,6 @@ class DoorOpening(TaskEnv):
         mujoco.mj_resetData(model, data)  # qpos 0: door shut, hand at the handle; eq_active from the model
         data.eq_active[:] = 1
         mujoco.mj_forward(model, data)
-        self.verdicts[i] = "closed"
 
     # ----------------------------------------------------------- physics
     def handle_displacement(self, i: int) -> np.ndarray:
