@@ -9,14 +9,15 @@ joint travelled past PRESS_THRESHOLD during the press (physics: the finger's
 sphere tip must push the cap down; landing on the panel beside it moves
 nothing). Budget: 30 presses. The key feature z(a) is the action itself.
 
-Physics of one press (MuJoCo, dt = 2 ms, 90 substeps, about 0.6 ms of CPU):
+Physics of one press (MuJoCo, dt = 2 ms, 90 substeps, about 0.8 ms of CPU):
 - free space, kinematic: the finger's carrier body (``finger_mount``) is
   placed over the target and the finger at HOVER_Z, where its tip clears the
   cap's top by 2 cm, so nothing can be hit on the way;
 - contact, dynamic: the actuator's set point ramps down to PRESS_Z (below the
   panel) in DESCENT_STEPS, holds for HOLD_STEPS, then returns to HOVER_Z in
   RISE_STEPS. The panel stops the tip; the cap yields on its spring. The
-  largest travel seen during the press is the success signal.
+  largest travel seen during descent and hold is the success signal
+  (``env.last_press[i]`` keeps it, with the tip's lowest height).
 
 Effective press radius r: the horizontal distance between finger and button
 centre up to which a press still moves the button past the threshold. With a
@@ -163,10 +164,8 @@ class ButtonPressing(TaskEnv):
             largest = max(largest, -data.qpos[self._button_qpos])
             lowest = min(lowest, data.qpos[self._finger_qpos])
         bottom = model.body_pos[self._mount, :2].copy()
-        ctrl[self._press_actuator] = HOVER_Z
-        for _ in range(RISE_STEPS):
-            mujoco.mj_step(model, data)
-            largest = max(largest, -data.qpos[self._button_qpos])
+        ctrl[self._press_actuator] = HOVER_Z  # rise: the button only springs back, no need to watch it
+        mujoco.mj_step(model, data, nstep=RISE_STEPS)
         return Press(travel=float(largest), lowest_z=float(lowest), bottom=bottom)
 
     def outcome(self, i: int) -> Outcome:

@@ -22,7 +22,7 @@
   <visual>
     <global offwidth="640" offheight="480"/>
     <quality shadowsize="2048"/>
-    <headlight ambient=".35 .35 .35" diffuse=".5 .5 .5"/>
+    <headlight ambient=".25 .25 .25" diffuse=".25 .25 .25" specular=".05 .05 .05"/>
   </visual>
   <default>
     <geom solref="0.005 1" solimp="0.95 0.99 0.001"/>
@@ -38,8 +38,8 @@
     <material name="finger" rgba=".20 .45 .90 1" specular=".4"/>
   </asset>
   <worldbody>
-    <light name="key" directional="true" pos="0.5 -0.6 2" dir="-0.25 0.3 -1" diffuse=".6 .6 .6" castshadow="true"/>
-    <camera name="overview" pos="0 -1.55 1.45" xyaxes="1 0 0 0 0.68 0.73" fovy="45"/>
+    <light name="key" directional="true" pos="0.5 -0.6 2" dir="-0.25 0.3 -1" diffuse=".55 .55 .55" specular=".2 .2 .2" castshadow="true"/>
+    <camera name="overview" pos="0 -1.55 1.45" xyaxes="1 0 0 0 0.68 0.73" fovy="40"/>
     <camera name="top" pos="0 0 2.0" xyaxes="1 0 0 0 1 0" fovy="45"/>
 
     <geom name="panel" type="box" pos="0 0 -0.02" size="0.65 0.65 0.02" material="panel"

@@ -1,0 +1,226 @@
+"""What button_pressing's search area and press radius allow: random search versus an ideal searcher.
+
+The button centre b is uniform in the search square and a press at a finds it
+when ||a - b|| < r (r = EFFECTIVE_PRESS_RADIUS, measured from the physics in
+tests/test_task_button_pressing.py). Within a budget of N presses:
+
+(a) uniform random search (DP when it ignores its failures, with demonstrated
+    targets spread uniformly over the area): success probability
+    - "no edges":  1 - (1 - π r²)^N, the figure that ignores that a button near
+      the border has part of its disc outside the square;
+    - "exact":     E_b[1 - (1 - A(b))^N], A(b) = area(disc(b, r) ∩ square), by
+      quadrature on a grid of b;
+    - Monte Carlo episodes, with the mean attempts.
+(b) ideal search (knows only that b is uniform, never repeats itself): the
+    fraction of the square n presses cover is its success probability. A
+    centroidal Voronoi pattern (Lloyd / k-means over dense samples, several
+    seeded restarts) gives a near-optimal n-point covering; the presses are
+    then ordered greedily (each covers the most area not yet covered), which
+    gives the mean attempts. A greedy max-coverage sequence is shown beside it.
+
+Numpy only. Run: python benchmarks/ideal_button_search.py [--help]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from ccdp.tasks.button_pressing import AREA_HIGH, AREA_LOW, EFFECTIVE_PRESS_RADIUS
+
+
+def grid_points(low, high, per_side: int) -> np.ndarray:
+    """Cell-centred samples of the square [per_side², 2] (a uniform density)."""
+    axes = [lo + (np.arange(per_side) + 0.5) * (hi - lo) / per_side for lo, hi in zip(low, high)]
+    gx, gy = np.meshgrid(*axes, indexing="ij")
+    return np.c_[gx.ravel(), gy.ravel()]
+
+
+def disc_square_area(centres: np.ndarray, radius: float, low, high, nodes: int = 400) -> np.ndarray:
+    """A(b): area of disc(b, radius) ∩ square for each centre [M, 2] (midpoint rule along x, exact chords in y)."""
+    dx = (np.arange(nodes) + 0.5) / nodes * 2.0 - 1.0  # x offsets in units of radius, in (-1, 1)
+    x = centres[:, :1] + radius * dx[None]  # [M, nodes]
+    half_chord = radius * np.sqrt(1.0 - dx**2)[None]
+    y_lo = np.maximum(centres[:, 1:2] - half_chord, low[1])
+    y_hi = np.minimum(centres[:, 1:2] + half_chord, high[1])
+    inside_x = (x > low[0]) & (x < high[0])
+    chord = np.where(inside_x, np.clip(y_hi - y_lo, 0.0, None), 0.0)
+    return chord.sum(axis=1) * (2.0 * radius / nodes)
+
+
+def random_search(radius, low, high, budget, episodes, rng) -> dict:
+    """Uniform random presses: analytic (with and without the square's edges) and Monte Carlo."""
+    area = float(np.prod(np.subtract(high, low)))
+    p_disc = np.pi * radius**2 / area
+    buttons = grid_points(low, high, 200)
+    p_hit = disc_square_area(buttons, radius, low, high) / area
+    exact = float(np.mean(1.0 - (1.0 - p_hit) ** budget))
+    b = rng.uniform(low, high, size=(episodes, 2))
+    presses = rng.uniform(low, high, size=(episodes, budget, 2))
+    hit = np.sum((presses - b[:, None]) ** 2, axis=-1) < radius**2
+    found = hit.any(axis=1)
+    first = np.where(found, hit.argmax(axis=1) + 1, budget)
+    return {
+        "no_edges": 1.0 - (1.0 - p_disc) ** budget,
+        "exact": exact,
+        "monte_carlo": float(found.mean()),
+        "monte_carlo_se": float(found.std() / np.sqrt(episodes)),
+        "mean_attempts": float(first.mean()),
+        "mean_attempts_success": float(first[found].mean()),
+    }
+
+
+def lloyd(samples: np.ndarray, n: int, iterations: int, rng: np.random.Generator) -> np.ndarray:
+    """k-means (Lloyd) with k-means++ seeding over uniform samples: a centroidal Voronoi pattern of n points."""
+    centres = [samples[rng.integers(len(samples))]]
+    nearest = np.sum((samples - centres[0]) ** 2, axis=1)
+    for _ in range(n - 1):
+        centres.append(samples[rng.choice(len(samples), p=nearest / nearest.sum())])
+        nearest = np.minimum(nearest, np.sum((samples - centres[-1]) ** 2, axis=1))
+    centres = np.array(centres)
+    for _ in range(iterations):
+        label = np.argmin(squared_distances(samples, centres), axis=1)
+        counts = np.bincount(label, minlength=n)
+        sums = np.stack([np.bincount(label, weights=samples[:, d], minlength=n) for d in range(2)], axis=1)
+        centres = np.where(counts[:, None] > 0, sums / np.maximum(counts, 1)[:, None], centres)
+    return centres
+
+
+def minimax_refine(samples: np.ndarray, centres: np.ndarray, iterations: int, inner: int = 25) -> np.ndarray:
+    """Shrink the covering radius: move each press to the minimal enclosing circle of its Voronoi cell.
+
+    The circle's centre is approximated by Badoiu-Clarkson steps c <- c + (farthest - c) / (t + 1).
+    Keeps the best pattern seen (smallest largest distance from any sample to its nearest press).
+    """
+    best, best_radius = centres, np.sqrt(squared_distances(samples, centres).min(axis=1).max())
+    for _ in range(iterations):
+        label = np.argmin(squared_distances(samples, centres), axis=1)
+        moved = centres.copy()
+        for j in range(len(centres)):
+            cell = samples[label == j]
+            if len(cell) == 0:
+                continue
+            c = moved[j]
+            for t in range(inner):
+                far = cell[np.argmax(np.sum((cell - c) ** 2, axis=1))]
+                c = c + (far - c) / (t + 2)
+            moved[j] = c
+        centres = moved
+        radius = np.sqrt(squared_distances(samples, centres).min(axis=1).max())
+        if radius < best_radius:
+            best, best_radius = centres, radius
+    return best
+
+
+def squared_distances(samples: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    return np.sum((samples[:, None, :] - centres[None, :, :]) ** 2, axis=-1)
+
+
+def cover_matrix(samples: np.ndarray, centres: np.ndarray, radius: float, chunk: int = 256) -> np.ndarray:
+    """covers[s, j]: sample s lies within ``radius`` of press j [S, n] (chunked over presses)."""
+    return np.concatenate([squared_distances(samples, centres[k:k + chunk]) < radius**2
+                           for k in range(0, len(centres), chunk)], axis=1)
+
+
+def greedy_order(covers: np.ndarray) -> np.ndarray:
+    """Indices of the presses (columns of covers [S, n]) in the order that each covers the most new samples."""
+    covered = np.zeros(covers.shape[0], dtype=bool)
+    order, left = [], list(range(covers.shape[1]))
+    for _ in range(covers.shape[1]):
+        gains = [(covers[:, j] & ~covered).sum() for j in left]
+        j = left.pop(int(np.argmax(gains)))
+        order.append(j)
+        covered |= covers[:, j]
+    return np.array(order)
+
+
+def search_figures(covers: np.ndarray, budget: int) -> dict:
+    """Coverage and mean attempts of pressing the columns of covers [S, n] in order (a miss costs the budget)."""
+    covered = np.zeros(covers.shape[0], dtype=bool)
+    first = np.full(covers.shape[0], budget, dtype=float)
+    for k in range(covers.shape[1]):
+        new = covers[:, k] & ~covered
+        first[new] = k + 1
+        covered |= new
+    return {
+        "coverage": float(covered.mean()),
+        "mean_attempts": float(first.mean()),
+        "mean_attempts_success": float(first[covered].mean()) if covered.any() else float("nan"),
+    }
+
+
+def ideal_pattern(samples, n, radius, budget, restarts, iterations, minimax, rng) -> dict:
+    """The best of ``restarts`` Lloyd + minimax patterns of n presses (most coverage, then fewest mean attempts), greedily ordered."""
+    best = None
+    for _ in range(restarts):
+        centroidal = lloyd(samples, n, iterations, rng)
+        for centres in (centroidal, minimax_refine(samples, centroidal, minimax)):
+            covers = cover_matrix(samples, centres, radius)
+            figures = search_figures(covers[:, greedy_order(covers)], budget)
+            figures["covering_radius"] = float(np.sqrt(squared_distances(samples, centres).min(axis=1).max()))
+            key = (figures["coverage"], -figures["mean_attempts"])
+            if best is None or key > best[0]:
+                best = (key, figures)
+    return best[1]
+
+
+def greedy_sequence(samples, candidates, n, radius, budget) -> dict:
+    """Each press at the candidate point that covers the most area not yet covered (myopic ideal)."""
+    covers = cover_matrix(samples, candidates, radius)
+    covered = np.zeros(len(samples), dtype=bool)
+    chosen = []
+    for _ in range(n):
+        j = int(np.argmax((covers & ~covered[:, None]).sum(axis=0)))
+        chosen.append(j)
+        covered |= covers[:, j]
+    return search_figures(covers[:, chosen], budget)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--radius", type=float, default=EFFECTIVE_PRESS_RADIUS, help="press radius r (default: the task's)")
+    parser.add_argument("--budget", type=int, default=30, help="presses per episode N")
+    parser.add_argument("--episodes", type=int, default=100_000, help="Monte Carlo episodes of random search")
+    parser.add_argument("--samples", type=int, default=120, help="samples per side of the square for coverage")
+    parser.add_argument("--restarts", type=int, default=4, help="seeded Lloyd restarts per pattern size")
+    parser.add_argument("--iterations", type=int, default=60, help="Lloyd iterations")
+    parser.add_argument("--minimax", type=int, default=20, help="minimax (covering radius) refinement iterations after Lloyd")
+    parser.add_argument("--sizes", default="", help="pattern sizes n to tabulate, e.g. 16,20,24,30 (default: a few up to the budget)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+
+    rng = np.random.default_rng(args.seed)
+    low, high, r, N = AREA_LOW, AREA_HIGH, args.radius, args.budget
+    print(f"search area {low} .. {high}, press radius r = {r:.4f}, budget N = {N}")
+
+    rs = random_search(r, low, high, N, args.episodes, rng)
+    print("\n(a) uniform random search")
+    print(f"  1 - (1 - pi r^2)^N (no edges)      {rs['no_edges']:.3f}")
+    print(f"  E_b[1 - (1 - A(b))^N] (exact)       {rs['exact']:.3f}")
+    print(f"  Monte Carlo ({args.episodes} episodes)     {rs['monte_carlo']:.3f} ± {rs['monte_carlo_se']:.3f}")
+    print(f"  mean attempts (a miss counts N)     {rs['mean_attempts']:.2f}   (successes only: {rs['mean_attempts_success']:.2f})")
+
+    samples = grid_points(low, high, args.samples)
+    sizes = [int(s) for s in args.sizes.split(",") if s] or sorted({max(1, N // 2), (2 * N) // 3, (5 * N) // 6, N})
+    print("\n(b) ideal search: Lloyd (+ minimax) pattern of n presses, greedy order")
+    print(f"  {'n':>3}  {'coverage':>8}  {'cover. radius':>13}  {'mean att.':>9}  {'(succ.)':>8}")
+    patterns = {}
+    for n in sizes:
+        patterns[n] = ideal_pattern(samples, n, r, N, args.restarts, args.iterations, args.minimax, rng)
+        f = patterns[n]
+        print(f"  {n:>3}  {f['coverage']:>8.4f}  {f['covering_radius']:>13.4f}  {f['mean_attempts']:>9.2f}  {f['mean_attempts_success']:>8.2f}")
+    greedy = greedy_sequence(samples, grid_points(low, high, 41), N, r, N)
+    print(f"  greedy max-coverage sequence of {N}: coverage {greedy['coverage']:.4f}, "
+          f"mean attempts {greedy['mean_attempts']:.2f} (successes {greedy['mean_attempts_success']:.2f})")
+
+    best_coverage = max(f["coverage"] for f in patterns.values())
+    full = {n: f for n, f in patterns.items() if f["coverage"] >= best_coverage - 1e-9}
+    n_best = min(full, key=lambda n: full[n]["mean_attempts"])
+    print(f"\nideal search within {N} presses: coverage (= success rate) {best_coverage:.4f}, "
+          f"mean attempts {full[n_best]['mean_attempts']:.2f} (pattern of {n_best} presses)")
+    print(f"uniform random search: success {rs['monte_carlo']:.3f}, mean attempts {rs['mean_attempts']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
