@@ -27,12 +27,13 @@ DIVERGED = "diverged"  # bool [B, 1]: the sampler produced a non-finite / clippe
 FAILURES = "failures"
 FAILURE_FEATURES = (FAILURES, "features")  # z_i [B, N_max, d_z]
 FAILURE_MASK = (FAILURES, "mask")  # bool [B, N_max]
+FAILURE_CONDITION = "failure_feature"  # z^f bound to a recovery expert's `failure` condition [B, d_z]
 
 # Condition names a recipe may use, and the key each one reads.
 CONDITION_KEYS = {
     "observation": OBSERVATION,
     "history": HISTORY,
     "region": REGION,
-    "failure": FAILURE,
+    "failure": FAILURE_CONDITION,
 }
 MODE = "mode"  # long [B]: the demonstrator's mode label (goal, mechanism, primitive)

@@ -10,16 +10,22 @@ from torch import nn
 ACTIVATIONS = {"mish": nn.Mish, "silu": nn.SiLU}
 
 
-def sinusoidal_embedding(t: torch.Tensor, dim: int, max_period: float = 10000.0) -> torch.Tensor:
-    """Transformer-style sinusoidal embedding of the diffusion step k: ``[B] -> [B, dim]``.
-
-    ``[sin(k ω_j), cos(k ω_j)]`` with ``ω_j = max_period^(-j / (dim/2 - 1))``;
-    an odd ``dim`` is padded with one zero.
-    """
+def sinusoidal_frequencies(dim: int, max_period: float = 10000.0) -> torch.Tensor:
+    """``ω_j = max_period^(-j / (dim/2 - 1))`` for ``j < dim // 2``."""
     half = dim // 2
     scale = math.log(max_period) / max(half - 1, 1)
-    freqs = torch.exp(-scale * torch.arange(half, device=t.device, dtype=torch.float32))
-    angles = t.to(torch.float32)[:, None] * freqs[None, :]
+    return torch.exp(-scale * torch.arange(half, dtype=torch.float32))
+
+
+def sinusoidal_embedding(t: torch.Tensor, dim: int, freqs: torch.Tensor | None = None) -> torch.Tensor:
+    """Transformer-style sinusoidal embedding of the diffusion step k: ``[B] -> [B, dim]``.
+
+    ``[sin(k ω_j), cos(k ω_j)]`` (see :func:`sinusoidal_frequencies`); an odd ``dim``
+    is padded with one zero.
+    """
+    if freqs is None:
+        freqs = sinusoidal_frequencies(dim).to(t.device)
+    angles = t.to(freqs.dtype)[:, None] * freqs[None, :]
     emb = torch.cat([angles.sin(), angles.cos()], dim=-1)
     if dim % 2:
         emb = torch.nn.functional.pad(emb, (0, 1))
@@ -32,12 +38,13 @@ class TimeEmbedding(nn.Module):
     def __init__(self, dim: int, hidden_factor: int = 4):
         super().__init__()
         self.dim = dim
+        self.register_buffer("freqs", sinusoidal_frequencies(dim), persistent=False)
         self.mlp = nn.Sequential(
             nn.Linear(dim, dim * hidden_factor), nn.Mish(), nn.Linear(dim * hidden_factor, dim)
         )
 
     def forward(self, t: torch.Tensor) -> torch.Tensor:
-        return self.mlp(sinusoidal_embedding(t, self.dim))
+        return self.mlp(sinusoidal_embedding(t, self.dim, self.freqs))
 
 
 class FiLM(nn.Module):

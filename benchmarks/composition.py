@@ -1,0 +1,193 @@
+"""Cost of one composed ε evaluation relative to one single-expert evaluation.
+
+Graph (the paper's CCDP): prior + state + history + Σ_failures recovery, with the
+paper's [256, 512, 1024] MLP experts, at N ∈ {0, 1, 4, 16, 64} failures and
+batch 1 and 256. The composer's foreach is one batched call over B × N members;
+for comparison the script also times a per-failure Python loop (written here
+only). All figures are ratios measured in one run: each repetition times the
+single expert, the composed graph and the loop back to back, so that load from
+other processes affects them alike (all N of one batch size are timed in the
+same repetitions); the table shows medians.
+
+    python benchmarks/composition.py [--repeats 30] [--threads 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import torch
+from tensordict import TensorDict
+
+from ccdp import keys
+from ccdp.composers import compose
+from ccdp.experts import build_expert
+
+HIDDEN = [256, 512, 1024]
+GRAPH = {
+    "base": "prior",
+    "terms": [
+        {"expert": "state", "weight": 1.0},
+        {"expert": "history", "weight": 1.0},
+        {"expert": "recovery", "foreach": "failures", "weight": 1.0},
+    ],
+}
+
+
+def build(action_shape, obs_dim, history_dim, device):
+    z_dim = action_shape[0] * action_shape[1]  # key feature: the failed action chunk
+    shapes = {"observation": (obs_dim,), "history": (history_dim,), "failure": (z_dim,)}
+    torch.manual_seed(0)
+    experts = {
+        name: build_expert({"type": "mlp", "conditions": conditions, "hidden": HIDDEN}, action_shape=action_shape,
+                           condition_shapes=shapes, name=name).to(device).eval()
+        for name, conditions in [("prior", []), ("state", ["observation"]), ("history", ["history"]),
+                                 ("recovery", ["failure"])]
+    }
+    return experts, z_dim
+
+
+def make_td(batch, n_failures, action_shape, obs_dim, history_dim, z_dim, device):
+    gen = torch.Generator().manual_seed(batch * 1000 + n_failures)
+    return TensorDict(
+        {
+            keys.NOISY_ACTION: torch.randn(batch, *action_shape, generator=gen),
+            keys.TIMESTEP: torch.randint(0, 100, (batch,), generator=gen),
+            keys.OBSERVATION: torch.randn(batch, obs_dim, generator=gen),
+            keys.HISTORY: torch.randn(batch, history_dim, generator=gen),
+            keys.FAILURES: {
+                "features": torch.randn(batch, n_failures, z_dim, generator=gen),
+                "mask": torch.ones(batch, n_failures, dtype=torch.bool),
+            },
+        },
+        batch_size=[batch],
+    ).to(device)
+
+
+def loop_eps(experts, td):
+    """The same ε with a Python loop over failures: one recovery call per failure slot."""
+    noisy, t = td[keys.NOISY_ACTION], td[keys.TIMESTEP]
+    conditions = {"observation": td[keys.OBSERVATION], "history": td[keys.HISTORY]}
+    base = experts["prior"].predict(noisy, t, conditions)
+    out = base + (experts["state"].predict(noisy, t, conditions) - base)
+    out = out + (experts["history"].predict(noisy, t, conditions) - base)
+    features, mask = td[keys.FAILURE_FEATURES], td[keys.FAILURE_MASK]
+    for i in range(features.shape[1]):
+        diff = experts["recovery"].predict(noisy, t, {"failure": features[:, i]}) - base
+        out = out + torch.where(mask[:, i, None, None], diff, 0.0)
+    return out
+
+
+def sync(device):
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+
+
+def timed(fn, device) -> float:
+    sync(device)
+    start = time.perf_counter()
+    fn()
+    sync(device)
+    return time.perf_counter() - start
+
+
+def measure_round_robin(fns: dict, repeats: int, warmup: int, budget_s: float, device) -> dict:
+    """Median seconds of each fn, timing all of them back to back in every repetition."""
+    for _ in range(warmup):
+        for fn in fns.values():
+            fn()
+    times = {name: [] for name in fns}
+    start = time.perf_counter()
+    for r in range(repeats):
+        for name, fn in fns.items():
+            times[name].append(timed(fn, device))
+        if r >= 2 and time.perf_counter() - start > budget_s:
+            break
+    return {name: statistics.median(values) for name, values in times.items()}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--repeats", type=int, default=30, help="timed repetitions per case (median taken)")
+    parser.add_argument("--warmup", type=int, default=3, help="untimed calls per case first")
+    parser.add_argument("--budget", type=float, default=60.0,
+                        help="seconds at most per batch size (at least 3 repeats)")
+    parser.add_argument("--failures", type=int, nargs="+", default=[0, 1, 4, 16, 64], help="N values")
+    parser.add_argument("--batches", type=int, nargs="+", default=[1, 256], help="batch sizes")
+    parser.add_argument("--action-shape", type=int, nargs=2, default=[8, 2], metavar=("L", "D"))
+    parser.add_argument("--obs-dim", type=int, default=10)
+    parser.add_argument("--history-dim", type=int, default=24)
+    parser.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (e.g. 1)")
+    parser.add_argument("--device", default="cpu")
+    args = parser.parse_args(argv)
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    device = torch.device(args.device)
+    action_shape = tuple(args.action_shape)
+    experts, z_dim = build(action_shape, args.obs_dim, args.history_dim, device)
+    composed = compose(GRAPH, experts).to(device)
+    single = experts["state"]
+    print(f"ccdp composition benchmark: MLP experts {HIDDEN}, action chunk {action_shape}, z dim {z_dim}, "
+          f"device {device}, threads {torch.get_num_threads()}, torch {torch.__version__}")
+    print(f"graph: {composed.formula()}")
+    print("ratio = time of one ε evaluation / time of one single-expert (state) evaluation; medians\n")
+
+    results = {}
+    with torch.no_grad():
+        for batch in args.batches:
+            tds = {n: make_td(batch, n, action_shape, args.obs_dim, args.history_dim, z_dim, device)
+                   for n in args.failures}
+            fns = {"single": lambda td=tds[args.failures[0]]: single(td)}
+            for n, td in tds.items():
+                torch.testing.assert_close(composed.eps_from(td), loop_eps(experts, td), atol=1e-4, rtol=1e-4)
+                fns[n, "composed"] = lambda td=td: composed(td)
+                fns[n, "loop"] = lambda td=td: loop_eps(experts, td)
+            medians = measure_round_robin(fns, args.repeats, args.warmup, args.budget, device)
+            for n in args.failures:
+                results[batch, n] = {"single": medians["single"], "composed": medians[n, "composed"],
+                                     "loop": medians[n, "loop"]}
+
+    header = f"{'batch':>5} {'N':>4} | {'single ms':>9} | {'composed':>8} {'loop':>8} | {'composed ms':>11} {'loop ms':>9}"
+    print(header)
+    print("-" * len(header))
+    for (batch, n), r in results.items():
+        print(f"{batch:>5} {n:>4} | {r['single'] * 1e3:>9.3f} | {r['composed'] / r['single']:>7.2f}x "
+              f"{r['loop'] / r['single']:>7.2f}x | {r['composed'] * 1e3:>11.3f} {r['loop'] * 1e3:>9.3f}")
+    print()
+    for batch in args.batches:
+        if (batch, 1) in results and (batch, 16) in results:
+            c = results[batch, 16]["composed"] / results[batch, 1]["composed"]
+            lp = results[batch, 16]["loop"] / results[batch, 1]["loop"]
+            verdict = "meets" if c <= 2.0 or batch != 1 else "MISSES"
+            goal = f"  ({verdict} the goal ≤ 2.00x)" if batch == 1 else ""
+            print(f"batch {batch:>3}: N=16 / N=1 = {c:.2f}x composed, {lp:.2f}x loop{goal}")
+
+    print("\nwhere the time goes (composed, N=16): each part timed alone, medians")
+    with torch.no_grad():
+        for batch in args.batches:
+            td = make_td(batch, 16, action_shape, args.obs_dim, args.history_dim, z_dim, device)
+            noisy, t = td[keys.NOISY_ACTION], td[keys.TIMESTEP]
+            cond = {"observation": td[keys.OBSERVATION], "history": td[keys.HISTORY]}
+            members = td[keys.FAILURE_FEATURES].flatten(0, 1)
+            noisy_m, t_m = noisy.repeat_interleave(16, 0), t.repeat_interleave(16, 0)
+            parts = measure_round_robin(
+                {
+                    "composed": lambda: composed(td),
+                    "prior+state+history": lambda: [experts[n].predict(noisy, t, cond) for n in ("prior", "state", "history")],
+                    "recovery foreach call": lambda: experts["recovery"].predict(noisy_m, t_m, {"failure": members}),
+                },
+                args.repeats, args.warmup, args.budget, device,
+            )
+            total = parts["composed"]
+            others, foreach = parts["prior+state+history"], parts["recovery foreach call"]
+            overhead = max(total - others - foreach, 0.0)
+            print(f"batch {batch:>3}: total {total * 1e3:.3f} ms = 3 other experts {others * 1e3:.3f} ms "
+                  f"({others / total:.0%}) + recovery foreach call on {batch * 16} rows {foreach * 1e3:.3f} ms "
+                  f"({foreach / total:.0%}) + gather/scatter/guards {overhead * 1e3:.3f} ms ({overhead / total:.0%})")
+
+
+if __name__ == "__main__":
+    main()

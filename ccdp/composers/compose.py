@@ -1,0 +1,325 @@
+"""Compiles an expert graph to ONE TensorDictModule writing the composed ε.
+
+    ε̂(a^k, k) = ε_base + Σ_terms s·w·(ε_term − ε_base)        s = +1 (and), −1 (not)
+
+Evaluation, per call (one denoising step):
+
+- Each distinct expert is evaluated once, however often the graph names it.
+- A ``foreach: failures`` term is ONE batched call over the valid members
+  (the (b, i) with ``failures.mask[b, i]``): the noisy action, timestep and other
+  conditions of element b are gathered for each of its members, the expert's
+  ``failure`` condition is bound to ``failures.features[b, i]``, and the
+  differences are scattered back and summed (or averaged) per element. Masked
+  members are never evaluated, so they contribute exactly nothing. Experts of a
+  foreach sub-graph that do not read ``failure`` are evaluated once, at the
+  outer batch, and gathered.
+- Non-finite guard (``nonfinite="base"``, the default): where a term's ε is not
+  finite for a batch element (or failure member), that element uses the base ε
+  for that term, i.e. the term contributes 0 there. ``nonfinite="propagate"``
+  turns the guard off.
+- A missing ``failures`` entry in the tensordict means no failures.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Iterator
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+from ccdp import keys
+from ccdp.composers.graph import Composition, ExpertNode, Node, Term, parse_graph
+from ccdp.composers.weights import ConstantWeight, WeightContext
+from ccdp.errors import RecipeError
+
+NONFINITE = ("base", "propagate")
+
+
+@dataclass(frozen=True)
+class ForeachSet:
+    """A set a ``foreach`` term ranges over: its tensordict entries and the condition it binds."""
+
+    condition: str
+    features: tuple
+    mask: tuple
+
+
+FOREACH_SETS = {
+    "failures": ForeachSet(condition="failure", features=keys.FAILURE_FEATURES, mask=keys.FAILURE_MASK),
+}
+
+_ACTION = "action"
+_TIMESTEP = "timestep"
+_HAS_FAILURE = ("has_failure",)  # a scope-cache entry; expert names are plain strings
+
+
+class _Scope:
+    """The inputs at one batch size: the root batch, or the members of a ``foreach``.
+
+    A member scope gathers its parent's tensors by ``index`` (member -> parent row)
+    on first use, except the ``bound`` ones (the foreach's condition).
+    """
+
+    def __init__(self, values: dict, parent: "_Scope | None" = None, index: torch.Tensor | None = None):
+        self.values = values
+        self.parent = parent
+        self.index = index
+        self.bound = frozenset(values) if parent is not None else frozenset()
+        self.cache: dict[Any, torch.Tensor | None] = {}
+
+    def get(self, name: Any) -> torch.Tensor | None:
+        if name not in self.values:
+            value = self.parent.get(name) if self.parent is not None else None
+            self.values[name] = value[self.index] if value is not None else None
+        return self.values[name]
+
+
+class _GraphEps(nn.Module):
+    """The composed ε as a function of the tensors at ``in_keys`` (see :class:`ComposedEps`)."""
+
+    def __init__(
+        self,
+        graph: Node,
+        experts: Mapping[str, nn.Module],
+        input_names: list,
+        num_train_steps: int | None,
+        nonfinite: str,
+    ):
+        super().__init__()
+        self.graph = graph
+        self.names = list(experts)
+        self.expert_list = nn.ModuleList(experts.values())  # a list: any expert name is allowed
+        self.index = {name: i for i, name in enumerate(self.names)}
+        self.input_names = input_names
+        self.num_train_steps = num_train_steps
+        self.nonfinite = nonfinite
+
+    def expert(self, name: str) -> nn.Module:
+        return self.expert_list[self.index[name]]
+
+    def forward(self, *tensors: torch.Tensor | None) -> torch.Tensor:
+        values = dict(zip(self.input_names, tensors))
+        root = _Scope(values)
+        return self.node_eps(self.graph, root)
+
+    # -- evaluation ---------------------------------------------------------
+
+    def node_eps(self, node: Node, scope: _Scope) -> torch.Tensor:
+        if isinstance(node, ExpertNode):
+            return self.expert_eps(node.name, scope)
+        base = self.node_eps(node.base, scope)
+        out = base
+        for term in node.terms:
+            if term.foreach is None:
+                diff = self.guard(self.node_eps(term.node, scope) - base)
+            else:
+                diff = self.foreach_diff(term, scope, base)
+            out = out + self.scale(term, scope, diff)
+        return out
+
+    def expert_eps(self, name: str, scope: _Scope) -> torch.Tensor:
+        if name in scope.cache:
+            return scope.cache[name]
+        expert = self.expert(name)
+        if scope.parent is not None and not scope.bound.intersection(("condition", c) for c in expert.conditions):
+            eps = self.expert_eps(name, scope.parent)[scope.index]
+        else:
+            conditions = {c: scope.get(("condition", c)) for c in expert.conditions}
+            eps = expert.predict(scope.get(_ACTION), scope.get(_TIMESTEP), conditions)
+        scope.cache[name] = eps
+        return eps
+
+    def foreach_diff(self, term: Term, scope: _Scope, base: torch.Tensor) -> torch.Tensor:
+        """Σ_i (ε_term(z_i) − ε_base) over the valid members i, per element: one batched call."""
+        members = FOREACH_SETS[term.foreach]
+        features = scope.get(("set", term.foreach, "features"))
+        if features is None or features.shape[1] == 0:
+            return torch.zeros_like(base)
+        batch, size = features.shape[:2]
+        mask = scope.get(("set", term.foreach, "mask"))
+        if mask is None:
+            mask = torch.ones(batch, size, dtype=torch.bool, device=features.device)
+        mask = mask.to(torch.bool)
+        valid = mask.reshape(-1).nonzero().squeeze(1)
+        if valid.numel() == 0:
+            return torch.zeros_like(base)
+        rows = torch.div(valid, size, rounding_mode="floor")
+        bound = {("condition", members.condition): features.flatten(0, 1)[valid]}
+        member_eps = self.node_eps(term.node, _Scope(bound, parent=scope, index=rows))
+        diff = self.guard(member_eps - base[rows])
+        total = torch.zeros_like(base).index_add_(0, rows, diff)
+        if term.reduce == "mean":
+            count = mask.sum(dim=1).clamp(min=1).to(total.dtype)
+            total = total / count.reshape(-1, *(1,) * (total.ndim - 1))
+        return total
+
+    def scale(self, term: Term, scope: _Scope, diff: torch.Tensor) -> torch.Tensor:
+        """s·w·diff, with w per batch element where the weight varies."""
+        if isinstance(term.weight, ConstantWeight):
+            factor = term.sign * term.weight.weight
+            return diff if factor == 1.0 else diff * factor
+        has_failure = self.has_failure(scope) if term.weight.needs_failures else None
+        weight = term.weight.value(WeightContext(scope.get(_TIMESTEP), has_failure, self.num_train_steps))
+        if isinstance(weight, torch.Tensor):
+            weight = weight.to(diff.dtype).reshape(-1, *(1,) * (diff.ndim - 1))
+        return diff * (term.sign * weight)
+
+    def has_failure(self, scope: _Scope) -> torch.Tensor | None:
+        """[B] bool: whether each element of ``scope`` has at least one valid failure."""
+        if _HAS_FAILURE not in scope.cache:
+            if scope.parent is None:
+                mask = scope.get(("set", "failures", "mask"))
+                value = None if mask is None else mask.to(torch.bool).any(dim=-1)
+            else:
+                outer = self.has_failure(scope.parent)
+                value = None if outer is None else outer[scope.index]
+            scope.cache[_HAS_FAILURE] = value
+        return scope.cache[_HAS_FAILURE]
+
+    def guard(self, diff: torch.Tensor) -> torch.Tensor:
+        """Zero (= use the base) for the batch elements where ``diff`` is not finite."""
+        if self.nonfinite == "propagate":
+            return diff
+        if diff.device.type == "cpu" and math.isfinite(diff.sum().item()):
+            return diff  # the common case in one reduction (a NaN or inf anywhere makes the sum non-finite)
+        finite = torch.isfinite(diff).flatten(1).all(dim=1)
+        return torch.where(finite.reshape(-1, *(1,) * (diff.ndim - 1)), diff, diff.new_zeros(()))
+
+
+class ComposedEps(TensorDictModule):
+    """The composed ε̂ of an expert graph, as one TensorDictModule.
+
+    Reads ``keys.NOISY_ACTION``, ``keys.TIMESTEP``, the condition keys its experts
+    read (outside ``foreach``), and ``keys.FAILURE_FEATURES`` / ``keys.FAILURE_MASK``
+    when a term needs them; writes ``keys.EPS``.
+
+    Attributes:
+        graph: the parsed root node.
+        experts: name -> expert, for the experts the graph uses.
+    """
+
+    module: _GraphEps
+
+    def __init__(self, graph_eps: _GraphEps, in_keys: list):
+        super().__init__(graph_eps, in_keys=in_keys, out_keys=[keys.EPS])
+
+    @property
+    def graph(self) -> Node:
+        return self.module.graph
+
+    @property
+    def experts(self) -> dict[str, nn.Module]:
+        return {name: self.module.expert(name) for name in self.module.names}
+
+    def formula(self) -> str:
+        return self.graph.formula()
+
+    def eps_from(self, td: TensorDictBase) -> torch.Tensor:
+        """The composed ε for ``td`` without writing it."""
+        return self.module(*[td.get(key, None) for key in self.in_keys])
+
+    def __repr__(self) -> str:
+        return f"ComposedEps({self.formula()!r}, in_keys={self.in_keys})"
+
+
+def compose(
+    graph: Any,
+    experts: Mapping[str, nn.Module],
+    *,
+    num_train_steps: int | None = None,
+    nonfinite: str = "base",
+) -> ComposedEps:
+    """Compiles ``graph`` (a spec of DESIGN.md §5 or a parsed node) over ``experts``.
+
+    Args:
+        graph: ``"policy"``, ``{"base": ..., "terms": [...]}``, or a node from :func:`parse_graph`.
+        experts: name -> :class:`~ccdp.experts.Expert` / :class:`~ccdp.experts.ExpertView`.
+        num_train_steps: T, the experts' number of training diffusion steps; needed by schedule weights.
+        nonfinite: ``"base"`` (guard, default) or ``"propagate"``; see the module docstring.
+
+    Raises:
+        RecipeError: with the key relative to the graph.
+    """
+    if nonfinite not in NONFINITE:
+        raise ValueError(f"nonfinite must be one of {NONFINITE}, got {nonfinite!r}")
+    node = graph if isinstance(graph, (ExpertNode, Composition)) else parse_graph(graph, experts, FOREACH_SETS)
+    used = list(dict.fromkeys(node.experts()))
+    missing = [name for name in used if name not in experts]
+    if missing:
+        raise RecipeError(f"unknown expert {missing[0]!r} (known: {', '.join(experts)})")
+    used_experts = {name: experts[name] for name in used}
+
+    condition_keys: dict[str, Any] = {}
+    sets: set[str] = set()
+    needs_failure_mask = False
+    negated = False
+    for path, term, bound in _walk(node):
+        if term is None:
+            expert = used_experts[path]
+            for c in expert.conditions:
+                if c not in bound:
+                    key = expert.condition_keys[c]
+                    if condition_keys.setdefault(c, key) != key:
+                        raise ValueError(f"condition {c!r} is read from two keys: {condition_keys[c]!r} and {key!r}")
+            continue
+        negated |= term.op == "not"
+        needs_failure_mask |= term.weight.needs_failures
+        if term.weight.needs_num_train_steps and num_train_steps is None:
+            raise RecipeError(
+                "a schedule weight needs the number of training diffusion steps T: pass "
+                "compose(..., num_train_steps=T)",
+                key=f"{path}.weight",
+            )
+        if term.foreach is not None:
+            sets.add(term.foreach)
+            condition = FOREACH_SETS[term.foreach].condition
+            if not any(condition in used_experts[name].conditions for name in term.node.experts()):
+                raise RecipeError(
+                    f"foreach {term.foreach!r} binds the {condition!r} condition, which no expert of this "
+                    "term takes",
+                    key=f"{path}.foreach",
+                )
+    if negated:
+        warnings.warn(
+            "a NOT term (op: not) is experimental: negative guidance is unstable (Liu et al. 2022); "
+            "keep x0 clipping and the finite guard on",
+            UserWarning,
+            stacklevel=2,
+        )
+    if needs_failure_mask:
+        sets.add("failures")
+
+    in_keys: list = [keys.NOISY_ACTION, keys.TIMESTEP]
+    input_names: list = [_ACTION, _TIMESTEP]
+    for c, key in condition_keys.items():
+        in_keys.append(key)
+        input_names.append(("condition", c))
+    for name in sorted(sets):
+        members = FOREACH_SETS[name]
+        in_keys += [members.features, members.mask]
+        input_names += [("set", name, "features"), ("set", name, "mask")]
+    return ComposedEps(_GraphEps(node, used_experts, input_names, num_train_steps, nonfinite), in_keys)
+
+
+def _walk(node: Node, path: str = "", bound: frozenset = frozenset()) -> Iterator[tuple[str, Term | None, frozenset]]:
+    """(path, term, bound conditions) for every term, and (expert name, None, bound) for every leaf."""
+    if isinstance(node, ExpertNode):
+        yield node.name, None, bound
+        return
+    yield from _walk(node.base, _join(path, "base"), bound)
+    for i, term in enumerate(node.terms):
+        term_path = f"{_join(path, 'terms')}[{i}]"
+        yield term_path, term, bound
+        inner = bound | {FOREACH_SETS[term.foreach].condition} if term.foreach else bound
+        child_path = f"{term_path}.node" if isinstance(term.node, Composition) else term_path
+        yield from _walk(term.node, child_path, inner)
+
+
+def _join(path: str, name: str) -> str:
+    return f"{path}.{name}" if path else name

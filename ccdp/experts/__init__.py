@@ -1,0 +1,29 @@
+"""Experts: conditional denoisers ε_θ(a^k, k, c) as TensorDict modules (DESIGN.md §4).
+
+Built-in types (``type:`` in a recipe): ``mlp`` and ``unet``. User code adds
+more with :func:`register_expert`.
+"""
+
+from ccdp.experts.base import (
+    Expert,
+    ExpertView,
+    build_expert,
+    build_experts,
+    register_expert,
+    registered_experts,
+)
+from ccdp.experts.normalizer import Normalizer
+
+# Importing the built-ins registers them.
+from ccdp.experts import mlp as _mlp  # noqa: F401,E402
+from ccdp.experts import unet as _unet  # noqa: F401,E402
+
+__all__ = [
+    "Expert",
+    "ExpertView",
+    "Normalizer",
+    "build_expert",
+    "build_experts",
+    "register_expert",
+    "registered_experts",
+]

@@ -1,0 +1,538 @@
+"""Experts: conditional denoisers ε_θ(a^k, k, c) as TensorDict modules, and their registry.
+
+An :class:`Expert` wraps any ``nn.Module`` whose
+``forward(noisy_action [B, L, D], t [B] long, *conditions)`` returns ε ``[B, L, D]``.
+The conditions arrive in the declared order, each flattened to ``[B, d_c]`` and
+normalized to [-1, 1] by the expert's own :class:`Normalizer`.
+
+Null conditions (classifier-free-guidance style). A *nullable* expert receives
+each condition as ``[c, 1]`` when present and as ``[0 … 0, 0]`` when null, so its
+network is built with ``d_c + 1`` inputs per condition. One such network trained
+with condition dropout serves several experts at once through
+:class:`ExpertView` — e.g. the prior ε_a (every condition null) and the
+recovery expert ε_z (only ``failure`` present) — so that the differences
+ε_z − ε_a the composer sums carry no between-network error.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+from ccdp import keys
+from ccdp.errors import RecipeError
+from ccdp.experts.normalizer import Normalizer
+
+#: Spec keys every expert type accepts.
+COMMON_SPEC_KEYS = ("type", "conditions", "condition_dropout", "nullable", "name")
+#: Spec keys that are not about the architecture (data, training, views); factories ignore them.
+NON_ARCHITECTURE_KEYS = ("data", "train", "from")
+
+ExpertFactory = Callable[[dict, tuple, dict], "Expert"]
+_REGISTRY: dict[str, ExpertFactory] = {}
+
+
+# --------------------------------------------------------------------------- core
+
+
+class ExpertCore(nn.Module):
+    """The tensors-in, tensor-out part of an expert: normalizers, null conditions, the net.
+
+    Held by :class:`Expert` as its ``module``; :class:`ExpertView` holds the same
+    core (shared parameters).
+    """
+
+    def __init__(
+        self,
+        net: nn.Module,
+        conditions: Sequence[str],
+        condition_shapes: Mapping[str, Any] | None,
+        nullable: bool,
+        action_shape: Sequence[int] | None,
+    ):
+        super().__init__()
+        self.net = net
+        self.conditions = tuple(conditions)
+        self.nullable = bool(nullable)
+        shapes = dict(condition_shapes or {})
+        self.condition_dims = {c: _flat_dim(shapes[c]) for c in self.conditions if c in shapes}
+        missing = [c for c in self.conditions if c not in self.condition_dims]
+        if self.nullable and missing:
+            raise ValueError(f"a nullable expert needs condition_shapes for {missing}")
+        self.normalizers = nn.ModuleDict({c: Normalizer(d) for c, d in self.condition_dims.items()})
+        self.action_shape = tuple(int(s) for s in action_shape) if action_shape else None
+        self.action_normalizer = Normalizer(self.action_shape[-1]) if self.action_shape else None
+
+    def condition_input(
+        self,
+        name: str,
+        value: torch.Tensor | None,
+        drop: torch.Tensor | None,
+        batch: int,
+        like: torch.Tensor,
+        expert_name: str | None,
+    ) -> torch.Tensor:
+        """What the net receives for one condition: ``[B, d_c]``, or ``[B, d_c + 1]`` if nullable."""
+        if value is None:
+            if not self.nullable:
+                raise KeyError(
+                    f"expert {expert_name or '<unnamed>'!r} needs condition {name!r} and it is "
+                    "missing (only a nullable expert, condition_dropout > 0, accepts a null condition)"
+                )
+            return like.new_zeros(batch, self.condition_dims[name] + 1)
+        value = value.reshape(batch, -1).to(like.dtype)
+        dim = self.condition_dims.get(name)
+        if dim is not None and value.shape[1] != dim:
+            raise ValueError(
+                f"expert {expert_name or '<unnamed>'!r}: condition {name!r} has {value.shape[1]} "
+                f"values per sample, expected {dim}"
+            )
+        if name in self.normalizers:
+            value = self.normalizers[name].normalize(value)
+        if not self.nullable:
+            return value
+        present = value.new_ones(batch, 1)
+        if drop is not None:
+            keep = ~drop.reshape(batch, 1).to(torch.bool)
+            value = torch.where(keep, value, torch.zeros((), dtype=value.dtype, device=value.device))
+            present = keep.to(value.dtype)
+        return torch.cat([value, present], dim=-1)
+
+    def predict(
+        self,
+        noisy_action: torch.Tensor,
+        t: torch.Tensor,
+        conditions: Mapping[str, torch.Tensor | None] | None = None,
+        null_mask: Mapping[str, torch.Tensor | None] | None = None,
+        expert_name: str | None = None,
+    ) -> torch.Tensor:
+        conditions = conditions or {}
+        null_mask = null_mask or {}
+        batch_shape = noisy_action.shape[:-2]
+        batch = batch_shape.numel()
+        action = noisy_action.reshape(batch, *noisy_action.shape[-2:])
+        t = torch.as_tensor(t, device=action.device)
+        if t.numel() == 1:
+            t = t.reshape(1).expand(batch)
+        elif t.numel() == batch:
+            t = t.reshape(batch)
+        else:
+            raise ValueError(f"timestep of shape {tuple(t.shape)} for a batch of shape {tuple(batch_shape)}")
+        inputs = [
+            self.condition_input(c, conditions.get(c), null_mask.get(c), batch, action, expert_name)
+            for c in self.conditions
+        ]
+        eps = self.net(action, t, *inputs)
+        if eps.shape != action.shape:
+            raise ValueError(
+                f"expert {expert_name or '<unnamed>'!r}: its net returned shape {tuple(eps.shape)}, "
+                f"expected the noisy action's {tuple(action.shape)}"
+            )
+        return eps.reshape(noisy_action.shape)
+
+
+class _ExpertForward(nn.Module):
+    """``forward(noisy, t, *conditions)`` of an expert (or a view) as its TensorDictModule calls it."""
+
+    def __init__(self, core: ExpertCore, conditions: Sequence[str]):
+        super().__init__()
+        self.core = core
+        self.conditions = tuple(conditions)
+        self.expert_name: str | None = None
+
+    def forward(self, noisy_action, t, *conditions):
+        given = dict(zip(self.conditions, conditions))
+        return self.core.predict(noisy_action, t, given, expert_name=self.expert_name)
+
+
+class _ExpertLike(TensorDictModule):
+    """Shared surface of :class:`Expert` and :class:`ExpertView`."""
+
+    module: _ExpertForward
+
+    def __init__(self, core: ExpertCore, conditions: Sequence[str], condition_keys: Mapping[str, Any], name):
+        conditions = tuple(conditions)
+        in_keys = [keys.NOISY_ACTION, keys.TIMESTEP, *[condition_keys[c] for c in conditions]]
+        super().__init__(_ExpertForward(core, conditions), in_keys=in_keys, out_keys=[keys.EPS])
+        self.condition_keys = {c: condition_keys[c] for c in conditions}
+        self.name = name
+
+    @property
+    def name(self) -> str | None:
+        return self.module.expert_name
+
+    @name.setter
+    def name(self, value: str | None) -> None:
+        self.module.expert_name = value
+
+    @property
+    def conditions(self) -> tuple[str, ...]:
+        """Condition names, in the order the net receives them."""
+        return self.module.conditions
+
+    @property
+    def core(self) -> ExpertCore:
+        return self.module.core
+
+    @property
+    def net(self) -> nn.Module:
+        return self.core.net
+
+    @property
+    def normalizers(self) -> nn.ModuleDict:
+        return self.core.normalizers
+
+    @property
+    def action_normalizer(self) -> Normalizer | None:
+        return self.core.action_normalizer
+
+    @property
+    def nullable(self) -> bool:
+        return self.core.nullable
+
+    @property
+    def condition_dims(self) -> dict[str, int]:
+        return {c: self.core.condition_dims[c] for c in self.conditions if c in self.core.condition_dims}
+
+    @property
+    def action_shape(self) -> tuple[int, ...] | None:
+        return self.core.action_shape
+
+    def sample_null_mask(
+        self, batch: int, p: float | None = None, generator: torch.Generator | None = None, device=None
+    ) -> dict[str, torch.Tensor]:
+        """Per-sample condition dropout: each condition independently null with probability ``p``.
+
+        ``p`` defaults to ``condition_dropout``. The result is a ``null_mask`` for :meth:`predict`.
+        """
+        p = self.condition_dropout if p is None else float(p)
+        return {
+            c: torch.rand(batch, generator=generator, device=device) < p for c in self.conditions
+        }
+
+
+class Expert(_ExpertLike):
+    """A denoiser ε_θ(a^k, k, c_1, …, c_n) as a TensorDictModule.
+
+    Reads ``keys.NOISY_ACTION`` [B, L, D], ``keys.TIMESTEP`` [B] and the key of each
+    condition (``keys.CONDITION_KEYS[name]`` unless ``condition_keys`` says otherwise);
+    writes ``keys.EPS`` [B, L, D].
+
+    Args:
+        net: ``forward(noisy_action [B, L, D], t [B], *conditions)`` -> ε [B, L, D]. Each condition
+            arrives as ``[B, d_c]`` (``[B, d_c + 1]`` when ``nullable``), in the declared order.
+        conditions: condition names.
+        condition_shapes: per-sample shape of each condition; gives it a :class:`Normalizer`
+            (conditions without a shape are passed through unnormalized). Required when nullable.
+        nullable: whether conditions may be null (see the module docstring).
+        name: the expert's name in its recipe, for messages.
+        condition_keys: tensordict key of each condition, for names outside ``keys.CONDITION_KEYS``.
+        action_shape: ``(L, D)``; gives the expert an ``action_normalizer`` (per action dimension)
+            that travels in its state. ``build_expert`` always sets it.
+        condition_dropout: probability of nulling each condition during training (stored only).
+    """
+
+    def __init__(
+        self,
+        net: nn.Module,
+        conditions: Sequence[str] = (),
+        *,
+        condition_shapes: Mapping[str, Any] | None = None,
+        nullable: bool = False,
+        name: str | None = None,
+        condition_keys: Mapping[str, Any] | None = None,
+        action_shape: Sequence[int] | None = None,
+        condition_dropout: float = 0.0,
+    ):
+        conditions = tuple(conditions)
+        all_keys = {**keys.CONDITION_KEYS, **(condition_keys or {})}
+        unknown = [c for c in conditions if c not in all_keys]
+        if unknown:
+            raise RecipeError(
+                f"unknown condition {unknown[0]!r} (known: {', '.join(sorted(all_keys))})", key="conditions"
+            )
+        if len(set(conditions)) != len(conditions):
+            raise RecipeError(f"a condition is listed twice in {list(conditions)}", key="conditions")
+        core = ExpertCore(net, conditions, condition_shapes, nullable, action_shape)
+        super().__init__(core, conditions, all_keys, name)
+        self.condition_dropout = float(condition_dropout)
+
+    def predict(
+        self,
+        noisy_action: torch.Tensor,
+        t: torch.Tensor,
+        conditions: Mapping[str, torch.Tensor | None] | None = None,
+        null_mask: Mapping[str, torch.Tensor | None] | None = None,
+    ) -> torch.Tensor:
+        """ε for tensors: normalizes the conditions, applies null conditions, calls the net.
+
+        Args:
+            noisy_action: a^k, ``[*batch, L, D]``.
+            t: the training timestep k, ``[*batch]`` (or a scalar for the whole batch).
+            conditions: condition name -> ``[*batch, *shape]`` tensor, or ``None`` (null).
+                A condition left out is null.
+            null_mask: condition name -> ``[*batch]`` bool, True where that sample's
+                condition is null (training-time condition dropout).
+        """
+        return self.core.predict(noisy_action, t, conditions, null_mask, expert_name=self.name)
+
+    def __repr__(self) -> str:
+        return f"Expert(name={self.name!r}, conditions={list(self.conditions)}, nullable={self.nullable})"
+
+
+class ExpertView(_ExpertLike):
+    """``base`` evaluated with the conditions not in ``conditions`` nulled.
+
+    Shares ``base``'s network, normalizers and parameters (not a copy): training the
+    base trains every view. ``base`` must be nullable unless the view keeps all of
+    its conditions. A view of a view is a view of the underlying expert.
+    """
+
+    def __init__(self, base: "Expert | ExpertView", conditions: Sequence[str] = (), name: str | None = None):
+        conditions = tuple(conditions)
+        root = base.base if isinstance(base, ExpertView) else base
+        if not isinstance(root, Expert):
+            raise TypeError(f"ExpertView needs an Expert as base, got {type(base).__name__}")
+        extra = [c for c in conditions if c not in base.conditions]
+        if extra:
+            raise RecipeError(
+                f"condition {extra[0]!r} is not one of {base.name or 'the base'!r}'s conditions "
+                f"{list(base.conditions)}",
+                key="conditions",
+            )
+        if len(set(conditions)) != len(conditions):
+            raise RecipeError(f"a condition is listed twice in {list(conditions)}", key="conditions")
+        if set(conditions) != set(root.conditions) and not root.nullable:
+            raise RecipeError(
+                f"expert {root.name or '<unnamed>'!r} is not nullable, so a view cannot null its "
+                "conditions: give it condition_dropout > 0 (or nullable: true)",
+                key="from",
+            )
+        # Declared order follows the base, whatever order the view lists them in.
+        ordered = tuple(c for c in root.conditions if c in conditions)
+        super().__init__(root.core, ordered, root.condition_keys, name)
+        object.__setattr__(self, "_base_expert", root)  # not a submodule: the core is already shared
+        self.condition_dropout = 0.0
+
+    @property
+    def base(self) -> Expert:
+        return self.__dict__["_base_expert"]
+
+    def predict(
+        self,
+        noisy_action: torch.Tensor,
+        t: torch.Tensor,
+        conditions: Mapping[str, torch.Tensor | None] | None = None,
+        null_mask: Mapping[str, torch.Tensor | None] | None = None,
+    ) -> torch.Tensor:
+        """As :meth:`Expert.predict`; conditions outside the view are null whatever is given."""
+        conditions = conditions or {}
+        kept = {c: conditions.get(c) for c in self.conditions}
+        mask = {c: m for c, m in (null_mask or {}).items() if c in kept}
+        return self.core.predict(noisy_action, t, kept, mask, expert_name=self.name)
+
+    def __repr__(self) -> str:
+        return f"ExpertView(name={self.name!r}, base={self.base.name!r}, conditions={list(self.conditions)})"
+
+
+# --------------------------------------------------------------------------- registry
+
+
+def register_expert(name: str) -> Callable[[ExpertFactory], ExpertFactory]:
+    """Registers ``factory(spec: dict, action_shape: tuple, condition_shapes: dict) -> Expert``
+    under ``name``, the ``type`` recipes use."""
+
+    def decorate(factory: ExpertFactory) -> ExpertFactory:
+        known = _REGISTRY.get(name)
+        if known is not None and getattr(known, "__qualname__", None) != getattr(factory, "__qualname__", None):
+            raise ValueError(f"expert type {name!r} is already registered by {known!r}")
+        _REGISTRY[name] = factory
+        return factory
+
+    return decorate
+
+
+def registered_experts() -> list[str]:
+    """Names of the registered expert types, sorted."""
+    return sorted(_REGISTRY)
+
+
+def build_expert(
+    spec: Mapping[str, Any],
+    *,
+    action_shape: Sequence[int],
+    condition_shapes: Mapping[str, Any] | None = None,
+    name: str | None = None,
+) -> Expert:
+    """Builds the expert a recipe entry describes, e.g.
+    ``{"type": "mlp", "conditions": ["observation"], "hidden": [256, 512, 1024]}``.
+
+    Errors are :class:`RecipeError` with the key relative to the entry (``type``,
+    ``conditions``, ``hidden``, …). Nullable when ``condition_dropout > 0`` or ``nullable: true``.
+    """
+    spec = _as_dict(spec)
+    action_shape = check_action_shape(action_shape)
+    condition_shapes = dict(condition_shapes or {})
+    kind = spec.get("type")
+    if kind is None:
+        raise RecipeError(f"missing 'type' (known: {', '.join(registered_experts())})", key="type")
+    if not isinstance(kind, str) or kind not in _REGISTRY:
+        raise RecipeError(f"unknown expert type {kind!r} (known: {', '.join(registered_experts())})", key="type")
+    spec_conditions(spec, condition_shapes)
+    dropout = spec_condition_dropout(spec)
+    expert = _REGISTRY[kind](spec, action_shape, condition_shapes)
+    if not isinstance(expert, Expert):
+        raise TypeError(f"the factory of expert type {kind!r} returned {type(expert).__name__}, not an Expert")
+    expert.name = name if name is not None else spec.get("name", expert.name)
+    expert.condition_dropout = dropout
+    if expert.core.action_normalizer is None:
+        expert.core.action_shape = action_shape
+        expert.core.action_normalizer = Normalizer(action_shape[-1])
+    return expert
+
+
+def build_experts(
+    specs: Mapping[str, Mapping[str, Any]],
+    *,
+    action_shape: Sequence[int],
+    condition_shapes: Mapping[str, Any] | None = None,
+) -> dict[str, Expert | ExpertView]:
+    """Builds a recipe's ``experts:`` section; ``{from: NAME, conditions: [...]}`` entries become
+    :class:`ExpertView` s of expert NAME. Error keys are relative to the section (``prior.from``)."""
+    built: dict[str, Expert | ExpertView] = {}
+    for name, spec in specs.items():
+        spec = _as_dict(spec, key=name)
+        if "from" in spec:
+            continue
+        try:
+            built[name] = build_expert(spec, action_shape=action_shape, condition_shapes=condition_shapes, name=name)
+        except RecipeError as err:
+            raise err.located(prefix=name) from None
+    for name, spec in specs.items():
+        spec = _as_dict(spec, key=name)
+        if "from" not in spec:
+            continue
+        source = spec["from"]
+        try:
+            check_spec_keys(spec, ("from", "conditions", "name"), kind="expert view")
+            if not isinstance(source, str) or source not in built:
+                if isinstance(source, str) and source in specs:
+                    raise RecipeError(f"{source!r} is itself a view; a view must name a built expert", key="from")
+                raise RecipeError(
+                    f"unknown expert {source!r} (known: {', '.join(sorted(built))})", key="from"
+                )
+            conditions = spec_condition_names(spec)
+            built[name] = ExpertView(built[source], conditions, name=name)
+        except RecipeError as err:
+            raise err.located(prefix=name) from None
+    return {name: built[name] for name in specs}
+
+
+# --------------------------------------------------------------------------- spec helpers (for factories)
+
+
+def check_action_shape(action_shape: Sequence[int]) -> tuple[int, int]:
+    """``(L, D)`` as positive ints."""
+    shape = tuple(action_shape)
+    if len(shape) != 2 or not all(isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in shape):
+        raise RecipeError(f"action_shape must be (L, D) with positive ints, got {shape}")
+    return shape  # type: ignore[return-value]
+
+
+def check_spec_keys(spec: Mapping[str, Any], allowed: Iterable[str], kind: str) -> None:
+    """Raises on a key outside ``allowed``, ``COMMON_SPEC_KEYS`` and ``NON_ARCHITECTURE_KEYS``."""
+    allowed = set(allowed) | set(COMMON_SPEC_KEYS) | set(NON_ARCHITECTURE_KEYS)
+    for key in spec:
+        if key not in allowed:
+            raise RecipeError(f"unknown key {key!r} for {kind} (known: {', '.join(sorted(allowed))})", key=str(key))
+
+
+def spec_condition_names(spec: Mapping[str, Any]) -> list[str]:
+    """The ``conditions`` list of a spec (default empty), checked to be a list of strings."""
+    conditions = spec.get("conditions", [])
+    if conditions is None:
+        return []
+    if isinstance(conditions, str) or not isinstance(conditions, Sequence):
+        raise RecipeError(f"conditions must be a list of names, got {conditions!r}", key="conditions")
+    for i, c in enumerate(conditions):
+        if not isinstance(c, str):
+            raise RecipeError(f"a condition name must be a string, got {c!r}", key=f"conditions[{i}]")
+    return list(conditions)
+
+
+def spec_conditions(spec: Mapping[str, Any], condition_shapes: Mapping[str, Any]) -> list[str]:
+    """``spec_condition_names``, each of which must have a shape in ``condition_shapes``."""
+    conditions = spec_condition_names(spec)
+    for c in conditions:
+        if c not in condition_shapes:
+            known = ", ".join(sorted(condition_shapes)) or "none"
+            raise RecipeError(f"condition {c!r} is not provided here (provided: {known})", key="conditions")
+    return conditions
+
+
+def spec_condition_dropout(spec: Mapping[str, Any]) -> float:
+    value = spec.get("condition_dropout", 0.0)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= float(value) < 1.0:
+        raise RecipeError(f"condition_dropout must be a number in [0, 1), got {value!r}", key="condition_dropout")
+    return float(value)
+
+
+def spec_nullable(spec: Mapping[str, Any]) -> bool:
+    """Whether the expert takes null conditions: ``condition_dropout > 0`` or ``nullable: true``."""
+    return spec_bool(spec, "nullable", False) or spec_condition_dropout(spec) > 0
+
+
+def spec_int(spec: Mapping[str, Any], key: str, default: int, minimum: int = 1) -> int:
+    value = spec.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise RecipeError(f"{key} must be an integer >= {minimum}, got {value!r}", key=key)
+    return value
+
+
+def spec_int_list(spec: Mapping[str, Any], key: str, default: Sequence[int]) -> list[int]:
+    value = spec.get(key, default)
+    if isinstance(value, str) or not isinstance(value, Sequence) or len(value) == 0:
+        raise RecipeError(f"{key} must be a non-empty list of positive integers, got {value!r}", key=key)
+    for i, v in enumerate(value):
+        if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+            raise RecipeError(f"{key} must hold positive integers, got {v!r}", key=f"{key}[{i}]")
+    return list(value)
+
+
+def spec_bool(spec: Mapping[str, Any], key: str, default: bool) -> bool:
+    value = spec.get(key, default)
+    if not isinstance(value, bool):
+        raise RecipeError(f"{key} must be true or false, got {value!r}", key=key)
+    return value
+
+
+def spec_choice(spec: Mapping[str, Any], key: str, default: str, choices: Iterable[str]) -> str:
+    choices = list(choices)
+    value = spec.get(key, default)
+    if value not in choices:
+        raise RecipeError(f"unknown {key} {value!r} (known: {', '.join(choices)})", key=key)
+    return value
+
+
+def net_condition_dims(conditions: Sequence[str], condition_shapes: Mapping[str, Any], nullable: bool) -> list[int]:
+    """Width of each condition as the net receives it: ``d_c``, plus 1 (the presence flag) if nullable."""
+    return [_flat_dim(condition_shapes[c]) + int(nullable) for c in conditions]
+
+
+def _flat_dim(shape: Any) -> int:
+    dims = (shape,) if isinstance(shape, int) else tuple(shape)
+    dim = math.prod(int(d) for d in dims)
+    if dim <= 0:
+        raise ValueError(f"a condition needs at least one value per sample, got shape {shape!r}")
+    return dim
+
+
+def _as_dict(spec: Any, key: str | None = None) -> dict:
+    if not isinstance(spec, Mapping):
+        raise RecipeError(f"an expert entry must be a mapping, got {spec!r}", key=key)
+    return dict(spec)

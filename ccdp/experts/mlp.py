@@ -1,0 +1,108 @@
+"""MLP denoiser (the paper's experts: hidden [256, 256, 256] or [256, 512, 1024]).
+
+The action chunk a^k [B, L, D] is flattened to L·D values. The diffusion step k
+goes through a sinusoidal embedding and a small MLP. The conditions are either
+concatenated to the input (``conditioning: concat``, the default) or modulate
+every hidden layer through FiLM (``conditioning: film``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+from ccdp.experts.base import (
+    Expert,
+    check_spec_keys,
+    net_condition_dims,
+    register_expert,
+    spec_bool,
+    spec_choice,
+    spec_conditions,
+    spec_int,
+    spec_int_list,
+    spec_nullable,
+)
+from ccdp.experts.embeddings import ACTIVATIONS, FiLM, TimeEmbedding
+
+CONDITIONING = ("concat", "film")
+
+
+class MLPDenoiser(nn.Module):
+    """ε_θ(a^k, k, c) with fully connected layers.
+
+    Args:
+        action_shape: ``(L, D)``.
+        condition_dims: width of each condition input, in order.
+        hidden: hidden layer sizes.
+        time_embed: width of the time embedding.
+        conditioning: ``concat`` (conditions and time embedding joined to the input) or
+            ``film`` (they modulate every hidden layer).
+        activation: ``mish`` or ``silu``.
+        zero_init: start the output layer at zero (ε = 0 before training).
+    """
+
+    def __init__(
+        self,
+        action_shape: Sequence[int],
+        condition_dims: Sequence[int] = (),
+        hidden: Sequence[int] = (256, 256, 256),
+        time_embed: int = 64,
+        conditioning: str = "concat",
+        activation: str = "mish",
+        zero_init: bool = False,
+    ):
+        super().__init__()
+        if conditioning not in CONDITIONING:
+            raise ValueError(f"conditioning must be one of {CONDITIONING}, got {conditioning!r}")
+        self.action_shape = tuple(action_shape)
+        self.conditioning = conditioning
+        action_dim = self.action_shape[0] * self.action_shape[1]
+        context_dim = time_embed + sum(condition_dims)
+        self.time_embedding = TimeEmbedding(time_embed)
+        first = action_dim + (context_dim if conditioning == "concat" else 0)
+        widths = [first, *hidden]
+        self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(widths[:-1], widths[1:]))
+        self.films = nn.ModuleList(FiLM(context_dim, h) for h in hidden) if conditioning == "film" else None
+        self.activation = ACTIVATIONS[activation]()
+        self.out = nn.Linear(widths[-1], action_dim)
+        if zero_init:
+            nn.init.zeros_(self.out.weight)
+            nn.init.zeros_(self.out.bias)
+
+    def forward(self, noisy_action: torch.Tensor, t: torch.Tensor, *conditions: torch.Tensor) -> torch.Tensor:
+        batch = noisy_action.shape[0]
+        context = torch.cat([self.time_embedding(t), *conditions], dim=-1)
+        h = noisy_action.reshape(batch, -1)
+        if self.films is None:
+            h = torch.cat([h, context], dim=-1)
+            for layer in self.layers:
+                h = self.activation(layer(h))
+        else:
+            for layer, film in zip(self.layers, self.films):
+                h = self.activation(film(layer(h), context))
+        return self.out(h).reshape(noisy_action.shape)
+
+
+@register_expert("mlp")
+def build_mlp(spec: dict, action_shape: tuple, condition_shapes: dict) -> Expert:
+    """Recipe keys: ``hidden`` ([256, 256, 256]), ``time_embed`` (64), ``conditioning``
+    (concat | film), ``activation`` (mish | silu), ``zero_init`` (false)."""
+    check_spec_keys(spec, ("hidden", "time_embed", "conditioning", "activation", "zero_init"), kind="expert type 'mlp'")
+    conditions = spec_conditions(spec, condition_shapes)
+    nullable = spec_nullable(spec)
+    zero_init = spec_bool(spec, "zero_init", False)
+    net = MLPDenoiser(
+        action_shape,
+        net_condition_dims(conditions, condition_shapes, nullable),
+        hidden=spec_int_list(spec, "hidden", (256, 256, 256)),
+        time_embed=spec_int(spec, "time_embed", 64),
+        conditioning=spec_choice(spec, "conditioning", "concat", CONDITIONING),
+        activation=spec_choice(spec, "activation", "mish", ACTIVATIONS),
+        zero_init=zero_init,
+    )
+    return Expert(
+        net, conditions, condition_shapes=condition_shapes, nullable=nullable, action_shape=action_shape
+    )

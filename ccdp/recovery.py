@@ -1,0 +1,156 @@
+"""Synthesis of the recovery dataset R (paper §IV-C).
+
+The demonstrations hold no failures, so the recovery expert ε_z(a | z^f) is
+trained on pairs synthesized from the other experts:
+
+1. sample ``states`` demonstration states x_s and, for each, ``actions_per_state``
+   noisy copies x = x_s + ξ, ξ ~ N(0, σ² I) (σ = ``state_noise``, in the
+   normalized observation space [-1, 1]);
+2. draw one action at every noisy state from ε̄ = ε_a + w_s (ε_s − ε_a)
+   (eq. 8; w_s ≤ 1 widens the spread; no history);
+3. within each group, keep the ordered pairs (a^f, a) whose key features are
+   far apart, ‖z(a) − z(a^f)‖² > δ_z, at states that are close,
+   ‖x − x^f‖² < δ_x (eq. 6);
+4. the recovery expert learns to produce ``a`` given z(a^f) (and x, if it is
+   conditioned on the observation).
+
+Units: δ_z compares key features after min-max normalization to [-1, 1]
+with the range of that feature over the demonstrations (for z = action that
+is the action normalizer's range), as squared Euclidean distance over the flat
+feature; δ_x likewise compares normalized observations.
+
+Key features of synthesized actions: ``action`` is the action chunk itself;
+``final_state`` is looked up from the demonstrations (the final state of the
+demonstration whose chunk is nearest to the synthesized one) since no model
+of the task is learned.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict
+
+from ccdp import keys
+from ccdp.composers import compose
+from ccdp.diffusion import Sampler
+from ccdp.errors import RecipeError
+from ccdp.experts import Expert, Normalizer
+
+
+def synthetic_key_feature(name: str, chunks: torch.Tensor, demos: TensorDict) -> torch.Tensor:
+    """z(a) [M, d_z] of action chunks ``chunks`` [M, L, d_a] (env units) without executing them."""
+    if name == "action":
+        return chunks.flatten(1)
+    if name == "final_state":
+        reference = demos[keys.ACTION_CHUNK].flatten(1)
+        nearest = torch.cdist(chunks.flatten(1), reference).argmin(dim=1)
+        return demos[keys.FINAL_STATE][nearest]
+    raise RecipeError(f"key feature '{name}' cannot be computed for synthesized actions "
+                      "(use action or final_state)", key="failures.feature")
+
+
+def feature_normalizer(name: str, demos: TensorDict) -> Normalizer:
+    """The [-1, 1] normalizer of key feature ``name``, fitted on the demonstrations (the units of δ_z)."""
+    z = synthetic_key_feature(name, demos[keys.ACTION_CHUNK], demos)
+    return Normalizer(z.shape[-1]).fit(z)
+
+
+def pair_mask(z: torch.Tensor, x: torch.Tensor, delta_z: float, delta_x: float) -> torch.Tensor:
+    """Eq. 6 within groups: ``z`` [S, A, d_z], ``x`` [S, A, d_x] (normalized) -> mask [S, A_f, A] of kept pairs.
+
+    ``mask[s, f, j]`` keeps (a^f = a_{s,f}, a = a_{s,j}) when ‖z_j − z_f‖² > δ_z and ‖x_j − x_f‖² < δ_x.
+    """
+    dz = torch.cdist(z, z).square()
+    dx = torch.cdist(x, x).square()
+    return (dz > delta_z) & (dx < delta_x)
+
+
+@torch.no_grad()
+def synthesize(
+    experts: dict[str, Expert],
+    spec: dict,
+    demos: TensorDict,
+    *,
+    feature: str,
+    action_normalizer: Normalizer,
+    observation_normalizer: Normalizer,
+    sampler: Sampler,
+    action_shape: tuple[int, int],
+    generator: torch.Generator,
+    batch_size: int = 4096,
+    max_pairs: int = 200_000,
+) -> tuple[TensorDict, dict]:
+    """Build R for one recovery expert. ``spec`` is its ``data`` entry; returns (rows, statistics).
+
+    Rows: ``failure`` = z(a^f) (env units), ``observation`` = x, ``action`` = a (normalized).
+    """
+    S, A = int(spec["states"]), int(spec["actions_per_state"])
+    prior, state = spec["prior"], spec["state"]
+    eps_bar = compose({"base": prior, "terms": [{"expert": state, "weight": float(spec["w_s"])}]},
+                      {prior: experts[prior], state: experts[state]})
+
+    pick = torch.randint(demos.batch_size[0], (S,), generator=generator)
+    x_s = observation_normalizer.normalize(demos[keys.OBSERVATION][pick])  # [S, d_x]
+    noise = torch.randn(S, A, x_s.shape[-1], generator=generator) * float(spec["state_noise"])
+    x_norm = x_s.unsqueeze(1) + noise  # [S, A, d_x]
+    x_raw = observation_normalizer.unnormalize(x_norm).reshape(S * A, -1)
+
+    actions = []
+    for start in range(0, S * A, batch_size):
+        obs = x_raw[start:start + batch_size]
+        td = TensorDict({keys.OBSERVATION: obs}, batch_size=[obs.shape[0]])
+        actions.append(sampler.sample(eps_bar, td, action_shape, generator=generator))
+    a_norm = torch.cat(actions)  # [S*A, L, d_a]
+    a_raw = action_normalizer.unnormalize(a_norm)
+
+    z_raw = synthetic_key_feature(feature, a_raw, demos)  # [S*A, d_z]
+    z_norm = feature_normalizer(feature, demos).normalize(z_raw).reshape(S, A, -1)
+    keep = pair_mask(z_norm, x_norm, float(spec["delta_z"]), float(spec["delta_x"]))
+    keep &= ~torch.eye(A, dtype=torch.bool)  # a sample is not its own recovery
+    s_idx, f_idx, j_idx = torch.nonzero(keep, as_tuple=True)
+    candidates = S * A * (A - 1)
+    if s_idx.numel() > max_pairs:
+        sub = torch.randperm(s_idx.numel(), generator=generator)[:max_pairs]
+        s_idx, f_idx, j_idx = s_idx[sub], f_idx[sub], j_idx[sub]
+    flat_f, flat_j = s_idx * A + f_idx, s_idx * A + j_idx
+    rows = TensorDict({
+        keys.FAILURE_CONDITION: z_raw[flat_f],
+        keys.OBSERVATION: x_raw[flat_j],
+        "action": a_norm[flat_j],
+    }, batch_size=[flat_f.numel()])
+    stats = {
+        "states": S, "actions_per_state": A, "candidate_pairs": candidates,
+        "kept_pairs": int(keep.sum()), "kept_fraction": float(keep.sum()) / max(candidates, 1),
+        "rows": rows.batch_size[0], "delta_z": float(spec["delta_z"]), "delta_x": float(spec["delta_x"]),
+        "w_s": float(spec["w_s"]), "feature": feature,
+        "mean_pair_distance": float(torch.cdist(z_norm, z_norm).square()[keep].mean()) if keep.any() else 0.0,
+    }
+    if rows.batch_size[0] == 0:
+        raise RecipeError(f"the recovery dataset is empty: no pair is further apart than delta_z="
+                          f"{spec['delta_z']} (lower delta_z, or raise w_s / actions_per_state)", key="data.delta_z")
+    return rows, stats
+
+
+@torch.no_grad()
+def hole_ratio(recovery: Expert, prior: Expert, failures: torch.Tensor, *, feature: str, demos: TensorDict,
+               delta_z: float, action_normalizer: Normalizer, sampler: Sampler, action_shape: tuple[int, int],
+               generator: torch.Generator, observations: torch.Tensor | None = None) -> dict:
+    """Does ε_z(a | z^f) avoid z^f? The share of its samples within δ_z of z^f, relative to the prior's.
+
+    1.0 means no hole was learned; 0 means the recovery expert never samples near the failure.
+    """
+    n = failures.shape[0]
+    td = TensorDict({keys.FAILURE_CONDITION: failures}, batch_size=[n])
+    if observations is not None:
+        td[keys.OBSERVATION] = observations
+    norm = feature_normalizer(feature, demos)
+    z_f = norm.normalize(failures)
+
+    def near_share(expert: Expert) -> float:
+        chunks = action_normalizer.unnormalize(sampler.sample(expert, td.clone(), action_shape, generator=generator))
+        z = norm.normalize(synthetic_key_feature(feature, chunks, demos))
+        return float(((z - z_f).square().sum(-1) < delta_z).float().mean())
+
+    near_recovery, near_prior = near_share(recovery), near_share(prior)
+    return {"near_failure_recovery": near_recovery, "near_failure_prior": near_prior,
+            "hole_ratio": near_recovery / near_prior if near_prior > 0 else None, "samples": n}

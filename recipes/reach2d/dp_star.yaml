@@ -1,0 +1,20 @@
+# DP* on reach2d: the policy is conditioned on the demonstrator's goal label (the region);
+# after a failure a selector picks, at random, a goal that has not failed yet.
+task: reach2d
+method: dp_star
+seed: 0
+horizon: {history: 0, predict: 1, execute: 1}
+demos: {episodes: 300}
+experts:
+  policy: {type: mlp, conditions: [observation, region], hidden: [128, 128, 128]}
+graph: policy
+failures: {feature: region}
+selector: {type: region, regions: labels, mode: uniform}
+diffusion: {schedule: cosine, steps: 100}
+sampler: {type: ddpm}
+train: {epochs: 1, steps: 3000, batch_size: 256, lr: 1.0e-3}
+eval: {episodes: 100, max_attempts: 3, batch_size: 100}
+quick:
+  demos: {episodes: 200}
+  train: {steps: 2000}
+  eval: {episodes: 100}

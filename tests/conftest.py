@@ -1,0 +1,8 @@
+"""Test configuration: make the helper modules in tests/ (e.g. ``plugin_expert_mod``) importable."""
+
+import sys
+from pathlib import Path
+
+TESTS = Path(__file__).resolve().parent
+if str(TESTS) not in sys.path:
+    sys.path.insert(0, str(TESTS))

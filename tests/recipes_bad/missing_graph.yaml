@@ -1,0 +1,4 @@
+# expect: graph
+task: reach2d
+experts:
+  policy: {type: mlp, conditions: [observation]}

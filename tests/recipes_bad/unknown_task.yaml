@@ -1,0 +1,5 @@
+# expect: task
+task: reach3d
+experts:
+  policy: {type: mlp, conditions: [observation]}
+graph: policy

@@ -1,0 +1,163 @@
+"""demos -> train -> eval on reach2d, through the CLI and a real TorchRL Collector."""
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+
+from ccdp.cli import main
+from ccdp.data import load_demos, record_demos, save_demos
+from ccdp.errors import CheckpointError, DataError
+from ccdp.evaluation import TrainedRun, evaluate, load_run
+from ccdp.recipe import load_recipe
+from ccdp.training import Normalizers, build_networks
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def tiny_recipe(tmp_path: Path, name: str = "ccdp", **overrides) -> Path:
+    """The shipped reach2d recipe at test size."""
+    cfg = yaml.safe_load((ROOT / "recipes" / "reach2d" / f"{name}.yaml").read_text())
+    cfg.pop("quick", None)
+    for spec in cfg["experts"].values():
+        if "hidden" in spec:
+            spec["hidden"] = [64, 64]
+        data = spec.get("data")
+        if isinstance(data, dict) and data.get("source") == "recovery":
+            data.update(states=40, actions_per_state=8)
+    cfg["demos"] = {"episodes": 80}
+    cfg["train"].update(steps=1500, batch_size=128)
+    cfg["sampler"] = {"type": "ddim", "steps": 10, "eta": 1.0}
+    cfg["eval"] = {"episodes": 60, "max_attempts": 3, "batch_size": 60}
+    cfg.update(overrides)
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(cfg, allow_unicode=True))
+    return path
+
+
+@pytest.fixture(scope="module")
+def trained_dp(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("dp")
+    assert main(["run", str(tiny_recipe(tmp, "dp")), "--out", str(tmp / "run")]) == 0
+    return tmp / "run"
+
+
+def test_trained_dp_reaches_goals_far_more_often_than_untrained(trained_dp):
+    trained = json.loads((trained_dp / "results.json").read_text())
+    run = load_run(trained_dp)
+    untrained_run = TrainedRun(trained_dp, run.recipe, build_networks(run.recipe), run.normalizers)
+    untrained = evaluate(untrained_run, 60, seed=0, progress=False)
+    assert trained["episodes"] == untrained["episodes"] == 60
+    assert len(trained["attempts"]) == 60
+    assert trained["success_rate"] >= 0.3, trained
+    assert untrained["success_rate"] <= 0.1, untrained
+    # DP ignores failures: it does come back to goals it already failed at
+    assert trained["repeat_failure_rate"] > 0.2
+
+
+def test_results_json_fields(trained_dp):
+    result = json.loads((trained_dp / "results.json").read_text())
+    for key in ("task", "method", "episodes", "seed", "success_rate", "implicit_objective_rate", "mean_attempts",
+                "repeat_failure_rate", "attempts", "recipe"):
+        assert key in result
+    assert result["task"] == "reach2d" and result["method"] == "dp"
+    assert result["implicit_objective_rate"] is None
+    assert 0.0 <= result["success_rate"] <= 1.0 and 0.0 <= result["repeat_failure_rate"] <= 1.0
+    assert result["mean_attempts"] == pytest.approx(sum(result["attempts"]) / 60)
+    assert all(1 <= a <= 3 for a in result["attempts"])
+    assert result["success_by_attempt"][-1] == pytest.approx(result["success_rate"])
+
+
+def test_eval_cli_matches_run(trained_dp, tmp_path):
+    out = tmp_path / "eval.json"
+    assert main(["eval", str(trained_dp), "--episodes", "60", "--seed", "0", "--out", str(out)]) == 0
+    again = json.loads(out.read_text())
+    first = json.loads((trained_dp / "results.json").read_text())
+    assert again == first
+
+
+def test_same_seed_same_results(tmp_path):
+    recipe = tiny_recipe(tmp_path, "dp", train={"steps": 60, "batch_size": 64, "lr": 1e-3}, demos={"episodes": 20},
+                         eval={"episodes": 12, "max_attempts": 3, "batch_size": 6})
+    results = []
+    for name in ("a", "b"):
+        assert main(["run", str(recipe), "--out", str(tmp_path / name), "--seed", "3"]) == 0
+        results.append((tmp_path / name / "results.json").read_text())
+    assert results[0] == results[1]
+    assert json.loads(results[0])["seed"] == 3
+
+
+# ------------------------------------------------------------------ bad input
+def test_missing_dataset_exits_2(tmp_path, capsys):
+    recipe = tiny_recipe(tmp_path, "dp")
+    code = main(["train", str(recipe), "--out", str(tmp_path / "run"), "--demos", str(tmp_path / "nope")])
+    err = capsys.readouterr().err
+    assert code == 2 and "nope" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_truncated_dataset_is_reported(tmp_path, capsys):
+    data, meta = record_demos("reach2d", 8, seed=0, progress=False)
+    path = save_demos(data, meta, tmp_path / "demos")
+    victim = next(p for p in (path / "data").rglob("*.memmap"))
+    victim.write_bytes(victim.read_bytes()[:7])
+    with pytest.raises(DataError, match="corrupt or truncated"):
+        load_demos(path)
+    code = main(["train", str(tiny_recipe(tmp_path, "dp")), "--out", str(tmp_path / "run"), "--demos", str(path)])
+    assert code == 2 and "corrupt or truncated" in capsys.readouterr().err
+    assert victim.exists()  # nothing on disk was removed
+
+
+def test_dataset_horizon_mismatch(tmp_path):
+    data, meta = record_demos("reach2d", 4, seed=0, progress=False, history=1)
+    path = save_demos(data, meta, tmp_path / "demos")
+    with pytest.raises(DataError, match="horizon.history"):
+        load_demos(path, horizon={"history": 0, "predict": 1, "execute": 1})
+
+
+def test_corrupt_checkpoint_exits_2_and_is_kept(trained_dp, tmp_path, capsys):
+    run = tmp_path / "run"
+    shutil.copytree(trained_dp, run)
+    ckpt = run / "experts" / "policy.pt"
+    ckpt.write_bytes(b"not a checkpoint")
+    code = main(["eval", str(run), "--episodes", "4", "--seed", "0", "--out", str(tmp_path / "r.json")])
+    err = capsys.readouterr().err
+    assert code == 2 and "policy.pt" in err and "corrupt" in err and "Traceback" not in err
+    assert ckpt.read_bytes() == b"not a checkpoint"
+    assert not (tmp_path / "r.json").exists()
+
+
+def test_missing_run_and_unknown_task_exit_2(tmp_path, capsys):
+    assert main(["eval", str(tmp_path / "none"), "--episodes", "2", "--out", str(tmp_path / "x.json")]) == 2
+    assert "not a ccdp run directory" in capsys.readouterr().err
+    assert main(["demos", "no_such_task", "--episodes", "2", "--out", str(tmp_path / "d")]) == 2
+    assert "unknown task 'no_such_task'" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists()
+
+
+def test_resume_keeps_finished_experts(tmp_path):
+    recipe = tiny_recipe(tmp_path, "ccdp", train={"steps": 30, "batch_size": 64, "lr": 1e-3}, demos={"episodes": 20})
+    data, meta = record_demos("reach2d", 20, seed=0, progress=False)
+    save_demos(data, meta, tmp_path / "demos")
+    run = tmp_path / "run"
+    args = ["train", str(recipe), "--out", str(run), "--demos", str(tmp_path / "demos")]
+    assert main(args) == 0
+    prior = (run / "experts" / "prior.pt").stat().st_mtime_ns
+    (run / "experts" / "recovery.pt").unlink()  # as if interrupted before the recovery expert
+    (run / "TRAINED").unlink()
+    assert main(args + ["--resume"]) == 0
+    assert (run / "experts" / "prior.pt").stat().st_mtime_ns == prior
+    assert (run / "experts" / "recovery.pt").exists()
+    stats = json.loads((run / "recovery" / "recovery.json").read_text())
+    assert stats["sources"][0]["rows"] > 0 and "hole_ratio" in stats["check"]
+    with pytest.raises(CheckpointError):
+        (run / "normalizers.pt").write_bytes(b"")
+        load_run(run)
+
+
+def test_recipe_file_is_the_resolved_one(trained_dp):
+    recipe = load_recipe(trained_dp / "recipe.yaml")
+    assert recipe.task == "reach2d" and recipe.train["steps"] == 1500
+    assert torch.load(trained_dp / "experts" / "policy.pt", weights_only=True)["format"] == 1
