@@ -102,6 +102,16 @@ def build_parser() -> argparse.ArgumentParser:
                                 description="List the registered tasks (action dim, attempt budget, key features) "
                                             "and expert types.")
     tasks.set_defaults(handler=cli_tasks)
+
+    render = commands.add_parser("render", help="save a PNG picture of a task's scene",
+                                 description="Render one seeded scenario of a task headless (MUJOCO_GL=egl) "
+                                             "to a PNG file, at reset or after one demonstrator chunk.")
+    render.add_argument("task", metavar="TASK", help="a registered task (see 'ccdp tasks')")
+    render.add_argument("--out", required=True, metavar="FILE.png", help="output picture")
+    render.add_argument("--seed", type=int, default=0, metavar="S", help="scenario seed (default 0)")
+    render.add_argument("--after-demo", action="store_true",
+                        help="render after the scripted demonstrator executed one chunk")
+    render.set_defaults(handler="ccdp.tasks.render:cli_render")
     return parser
 
 
