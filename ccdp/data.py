@@ -16,6 +16,7 @@ import json
 import os
 import shutil
 import tempfile
+import zlib
 from pathlib import Path
 
 import torch
@@ -98,6 +99,7 @@ def save_demos(data: TensorDict, meta: dict, out: str | Path) -> Path:
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
         data.memmap(tmp / "data")
+        meta = {**meta, "checksums": checksums(data)}
         (tmp / META).write_text(json.dumps(meta, indent=2))
         if out.exists():
             backup = out.with_name(out.name + ".old")
@@ -139,6 +141,11 @@ def load_demos(path: str | Path, horizon: dict | None = None, task: str | None =
     return data, meta
 
 
+def checksums(data: TensorDict) -> dict[str, int]:
+    """crc32 of every tensor's bytes: a truncated or overwritten memmap file does not load silently."""
+    return {key: zlib.crc32(data[key].contiguous().numpy().tobytes()) for key in sorted(data.keys())}
+
+
 def _validate(path: Path, data: TensorDict, meta: dict) -> None:
     M, H, L = meta["rows"], meta["horizon"]["history"], meta["horizon"]["predict"]
     d_a, d_x = meta["action_dim"], meta["obs_dim"]
@@ -150,6 +157,9 @@ def _validate(path: Path, data: TensorDict, meta: dict) -> None:
             raise DataError(f"{path}: missing '{key}'")
         if tuple(data[key].shape) != shape:
             raise DataError(f"{path}: '{key}' has shape {tuple(data[key].shape)}, expected {shape}")
+    for key, expected_crc in meta.get("checksums", {}).items():
+        if key not in data.keys() or checksums(data.select(key))[key] != expected_crc:
+            raise DataError(f"{path}: corrupt or truncated dataset ('{key}' does not match its checksum)")
     for key in (keys.OBSERVATION, keys.ACTION_CHUNK):
         if not torch.isfinite(data[key]).all():
             raise DataError(f"{path}: '{key}' holds non-finite values")

@@ -193,8 +193,14 @@ def evaluate(run: TrainedRun | str | Path, episodes: int, seed: int = 0, batch_s
         "repeat_feature": _repeat_feature(recipe),
         "delta_z": float(recipe.failures["delta_z"]),
         "max_attempts": budget,
-        "recipe": str(recipe.source) if recipe.source else None,
+        "recipe": recipe_origin(run),
     }
+
+
+def recipe_origin(run: TrainedRun) -> str:
+    """The recipe file the run was trained from (recorded at training time), else its resolved copy."""
+    source = run.path / "source.txt"
+    return source.read_text().strip() if source.exists() else str(run.path / "recipe.yaml")
 
 
 def _repeat_feature(recipe: Recipe) -> str:

@@ -14,10 +14,11 @@ trained on pairs synthesized from the other experts:
 4. the recovery expert learns to produce ``a`` given z(a^f) (and x, if it is
    conditioned on the observation).
 
-Units: δ_z compares key features after min-max normalization to [-1, 1]
-with the range of that feature over the demonstrations (for z = action that
-is the action normalizer's range), as squared Euclidean distance over the flat
-feature; δ_x likewise compares normalized observations.
+Units: δ_z compares key features after min-max normalization to [-1, 1],
+as squared Euclidean distance over the flat feature. For z = action the range
+is the action normalizer's (the env's action bounds); for other features it is
+the feature's range over the demonstrations. δ_x likewise compares
+observations normalized by their range over the demonstrations.
 
 Key features of synthesized actions: ``action`` is the action chunk itself;
 ``final_state`` is looked up from the demonstrations (the final state of the
@@ -49,8 +50,15 @@ def synthetic_key_feature(name: str, chunks: torch.Tensor, demos: TensorDict) ->
                       "(use action or final_state)", key="failures.feature")
 
 
-def feature_normalizer(name: str, demos: TensorDict) -> Normalizer:
-    """The [-1, 1] normalizer of key feature ``name``, fitted on the demonstrations (the units of δ_z)."""
+def feature_normalizer(name: str, demos: TensorDict, action_normalizer: Normalizer) -> Normalizer:
+    """The [-1, 1] normalizer of key feature ``name`` (the units of δ_z).
+
+    z = action uses the action normalizer's range, once per waypoint; other features are fitted on the demos.
+    """
+    if name == "action":
+        L = demos[keys.ACTION_CHUNK].shape[1]
+        bounds = torch.stack([action_normalizer.low.repeat(L), action_normalizer.high.repeat(L)])
+        return Normalizer(bounds.shape[-1]).fit(bounds)
     z = synthetic_key_feature(name, demos[keys.ACTION_CHUNK], demos)
     return Normalizer(z.shape[-1]).fit(z)
 
@@ -104,7 +112,7 @@ def synthesize(
     a_raw = action_normalizer.unnormalize(a_norm)
 
     z_raw = synthetic_key_feature(feature, a_raw, demos)  # [S*A, d_z]
-    z_norm = feature_normalizer(feature, demos).normalize(z_raw).reshape(S, A, -1)
+    z_norm = feature_normalizer(feature, demos, action_normalizer).normalize(z_raw).reshape(S, A, -1)
     keep = pair_mask(z_norm, x_norm, float(spec["delta_z"]), float(spec["delta_x"]))
     keep &= ~torch.eye(A, dtype=torch.bool)  # a sample is not its own recovery
     s_idx, f_idx, j_idx = torch.nonzero(keep, as_tuple=True)
@@ -143,7 +151,7 @@ def hole_ratio(recovery: Expert, prior: Expert, failures: torch.Tensor, *, featu
     td = TensorDict({keys.FAILURE_CONDITION: failures}, batch_size=[n])
     if observations is not None:
         td[keys.OBSERVATION] = observations
-    norm = feature_normalizer(feature, demos)
+    norm = feature_normalizer(feature, demos, action_normalizer)
     z_f = norm.normalize(failures)
 
     def near_share(expert: Expert) -> float:

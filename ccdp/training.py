@@ -113,11 +113,13 @@ class Normalizers(torch.nn.Module):
         self.action, self.observation, self.key_feature = action, observation, key_feature
 
     @classmethod
-    def fit(cls, demos: TensorDict, feature: str) -> "Normalizers":
-        chunks = demos[keys.ACTION_CHUNK]
-        return cls(Normalizer(chunks.shape[-1]).fit(chunks),
-                   Normalizer(demos[keys.OBSERVATION].shape[-1]).fit(demos[keys.OBSERVATION]),
-                   feature_normalizer(feature, demos))
+    def fit(cls, demos: TensorDict, feature: str, action_bounds) -> "Normalizers":
+        """Actions are normalized by the env's action bounds (a physical range, so that x0 clipping at ±1
+        keeps samples inside the workspace); observations and key features by the demonstrations' range."""
+        low, high = (torch.as_tensor(b, dtype=torch.float32) for b in action_bounds)
+        action = Normalizer(low.shape[-1]).fit(torch.stack([low, high]))
+        return cls(action, Normalizer(demos[keys.OBSERVATION].shape[-1]).fit(demos[keys.OBSERVATION]),
+                   feature_normalizer(feature, demos, action))
 
     @classmethod
     def empty(cls, action_dim: int, obs_dim: int, feature_dim: int) -> "Normalizers":
@@ -137,28 +139,26 @@ def demo_rows(recipe: Recipe, demos: TensorDict, normalizers: Normalizers) -> Te
     return rows
 
 
-def merge_rows(sources: list[TensorDict], conditions: list[str]) -> tuple[TensorDict, dict[str, torch.Tensor]]:
-    """Concatenate data sources; a condition a source lacks is zero-filled and marked absent (null)."""
+def merge_rows(sources: list[TensorDict], conditions: list[str],
+               widths: dict[str, int] | None = None) -> tuple[TensorDict, dict[str, torch.Tensor]]:
+    """Concatenate data sources; a condition a source lacks is zero-filled and marked absent (null).
+
+    ``widths`` gives the flat size of conditions that no source carries (e.g. a shared network's ``failure``
+    while it first learns from the demonstrations alone).
+    """
+    given = dict(widths or {})
+    widths = {c: next((r[keys.CONDITION_KEYS[c]].shape[-1] for r in sources if keys.CONDITION_KEYS[c] in r.keys()),
+                      given.get(c)) for c in conditions}
     merged, present = [], {c: [] for c in conditions}
     for rows in sources:
         n = rows.batch_size[0]
         out = TensorDict({"action": rows["action"]}, batch_size=[n])
         for c in conditions:
             key = keys.CONDITION_KEYS[c]
-            if key in rows.keys():
-                out[key] = rows[key]
-                present[c].append(torch.ones(n, dtype=torch.bool))
-            else:
-                out[key] = None  # filled below once the width is known
-                present[c].append(torch.zeros(n, dtype=torch.bool))
+            carried = key in rows.keys()
+            out[key] = rows[key] if carried else torch.zeros(n, widths[c])
+            present[c].append(torch.full((n,), carried, dtype=torch.bool))
         merged.append(out)
-    widths = {c: next(r[keys.CONDITION_KEYS[c]].shape[-1] for r in sources if keys.CONDITION_KEYS[c] in r.keys())
-              for c in conditions}
-    for out in merged:
-        for c in conditions:
-            key = keys.CONDITION_KEYS[c]
-            if out.get(key, None) is None:
-                out[key] = torch.zeros(out.batch_size[0], widths[c])
     return torch.cat(merged), {c: torch.cat(p) for c, p in present.items()}
 
 
@@ -289,13 +289,15 @@ def train_run(recipe: Recipe, run: str | Path, demos: TensorDict, *, resume: boo
     run = Path(run)
     run.mkdir(parents=True, exist_ok=True)
     recipe.save(run / "recipe.yaml")
+    if recipe.source is not None:  # where the recipe came from, for the results JSON
+        (run / "source.txt").write_text(str(recipe.source) + "\n")
     torch.manual_seed(recipe.seed)
     feature = recipe.failures["feature"]
     synth_feature = feature if feature != "region" else "action"
     if resume and (run / "normalizers.pt").exists():
         normalizers = load_normalizers(run, recipe)
     else:
-        normalizers = Normalizers.fit(demos, synth_feature)
+        normalizers = Normalizers.fit(demos, synth_feature, task_info(recipe.task).action_bounds)
         save_normalizers(run, normalizers)
     schedule = build_schedule(recipe.diffusion)
     experts = build_networks(recipe)
@@ -313,7 +315,7 @@ def train_run(recipe: Recipe, run: str | Path, demos: TensorDict, *, resume: boo
             sources = data_sources(spec)
             if not any(s["source"] == "demos" for s in sources):
                 continue
-            rows, present = merge_rows([base_rows], list(experts[name].conditions))
+            rows, present = merge_rows([base_rows], list(experts[name].conditions), experts[name].condition_dims)
             fit_expert(experts[name], rows, present, recipe.train_for(name), schedule,
                        seed=expert_seed(train_seed, name), desc=name, log=log, progress=progress)
             if all(s["source"] == "demos" for s in sources):
@@ -335,7 +337,7 @@ def train_run(recipe: Recipe, run: str | Path, demos: TensorDict, *, resume: boo
                 recovery_rows = rows
                 stats_path = run / "recovery" / f"{name}.json"
                 stats_path.write_text(json.dumps({"sources": [stats]}, indent=2))
-            rows, present = merge_rows(tables, list(experts[name].conditions))
+            rows, present = merge_rows(tables, list(experts[name].conditions), experts[name].condition_dims)
             fit_expert(experts[name], rows, present, recipe.train_for(name), schedule,
                        seed=expert_seed(train_seed, name + "/recovery"), desc=name, log=log, progress=progress)
             save_expert(run, name, experts[name], spec)

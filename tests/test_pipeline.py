@@ -19,18 +19,18 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def tiny_recipe(tmp_path: Path, name: str = "ccdp", **overrides) -> Path:
-    """The shipped reach2d recipe at test size."""
+    """The shipped reach2d recipe at test size (the smallest that trains a usable DP: ~30 s on one core)."""
     cfg = yaml.safe_load((ROOT / "recipes" / "reach2d" / f"{name}.yaml").read_text())
     cfg.pop("quick", None)
     for spec in cfg["experts"].values():
         if "hidden" in spec:
-            spec["hidden"] = [64, 64]
+            spec["hidden"] = [128, 128, 128]
         data = spec.get("data")
         if isinstance(data, dict) and data.get("source") == "recovery":
             data.update(states=40, actions_per_state=8)
-    cfg["demos"] = {"episodes": 80}
-    cfg["train"].update(steps=1500, batch_size=128)
-    cfg["sampler"] = {"type": "ddim", "steps": 10, "eta": 1.0}
+    cfg["demos"] = {"episodes": 300}
+    cfg["train"].update(steps=3000, batch_size=256)
+    cfg["sampler"] = {"type": "ddpm"}
     cfg["eval"] = {"episodes": 60, "max_attempts": 3, "batch_size": 60}
     cfg.update(overrides)
     path = tmp_path / f"{name}.yaml"
@@ -159,5 +159,5 @@ def test_resume_keeps_finished_experts(tmp_path):
 
 def test_recipe_file_is_the_resolved_one(trained_dp):
     recipe = load_recipe(trained_dp / "recipe.yaml")
-    assert recipe.task == "reach2d" and recipe.train["steps"] == 1500
+    assert recipe.task == "reach2d" and recipe.train["steps"] == 3000
     assert torch.load(trained_dp / "experts" / "policy.pt", weights_only=True)["format"] == 1
