@@ -73,6 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", required=True, metavar="RUN", help="run folder")
     _add_quick(run)
     run.add_argument("--seed", type=int, metavar="S", help="override the recipe's seed")
+    run.add_argument("--overwrite", action="store_true", help="replace a run already trained in RUN")
     _add_set(run)
     run.set_defaults(handler="ccdp.evaluation:cli_run")
 
@@ -85,6 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--methods", type=_comma_list, default=["dp", "dp_star", "ccdp"], metavar="dp,dp_star,ccdp",
                            help="methods to run (default: dp,dp_star,ccdp)")
     reproduce.add_argument("--seed", type=int, default=0, metavar="S", help="seed (default 0)")
+    reproduce.add_argument("--overwrite", action="store_true", help="replace runs already trained under DIR")
+    reproduce.add_argument("--recipes", metavar="DIR", help="recipes folder (default: the repository's recipes/)")
     reproduce.set_defaults(handler="ccdp.reproduce:cli_reproduce")
 
     recipe = commands.add_parser("recipe", help="recipe tools ('ccdp recipe check RECIPE')",

@@ -37,7 +37,7 @@ from tqdm.auto import tqdm
 from ccdp import keys
 from ccdp.composers import compose
 from ccdp.diffusion import build_sampler, build_schedule
-from ccdp.errors import CheckpointError
+from ccdp.errors import CCDPError, CheckpointError
 from ccdp.experts import Expert
 from ccdp.failures import FailureMemory, key_feature
 from ccdp.policy import CCDPPolicy
@@ -237,12 +237,21 @@ def cli_eval(args) -> int:
     return 0
 
 
-def run_recipe(recipe: Recipe, out: str | Path, *, seed: int | None = None, progress: bool = True) -> dict:
+def check_fresh(out: Path) -> None:
+    """Refuse to train over a finished run (nothing already on disk is lost without --overwrite)."""
+    if (Path(out) / "TRAINED").exists():
+        raise CCDPError(f"{out}: already holds a trained run; pass --overwrite or choose another --out")
+
+
+def run_recipe(recipe: Recipe, out: str | Path, *, seed: int | None = None, progress: bool = True,
+               overwrite: bool = False) -> dict:
     """demos + train + eval in one go; writes RUN/demos, the trained run and RUN/results.json."""
     from ccdp.data import record_demos, save_demos
     from ccdp.training import train_run
 
     out = Path(out)
+    if not overwrite:
+        check_fresh(out)
     seed = recipe.seed if seed is None else seed
     h = recipe.horizon
     demos, meta = record_demos(recipe.task, int(recipe.demos["episodes"]), seed, history=h.history,
@@ -259,7 +268,7 @@ def cli_run(args) -> int:
     if args.seed is not None:
         overrides.append(f"seed={args.seed}")
     recipe = load_recipe(args.recipe, overrides=overrides, quick=args.quick)
-    result = run_recipe(recipe, args.out)
+    result = run_recipe(recipe, args.out, overwrite=args.overwrite)
     print(summary_line(result))
     print(f"-> {Path(args.out) / 'results.json'}")
     return 0

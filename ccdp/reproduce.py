@@ -43,8 +43,8 @@ def available_tasks(recipes: Path) -> list[str]:
 
 def reproduce(out: str | Path, *, tasks: list[str] | None = None, methods: list[str] | None = None,
               quick: bool = False, seed: int = 0, recipes: str | Path | None = None,
-              progress: bool = True) -> list[dict]:
-    from ccdp.evaluation import run_recipe, summary_line
+              progress: bool = True, overwrite: bool = False) -> list[dict]:
+    from ccdp.evaluation import check_fresh, run_recipe, summary_line
     from ccdp.recipe import load_recipe
 
     out = Path(out)
@@ -60,10 +60,13 @@ def reproduce(out: str | Path, *, tasks: list[str] | None = None, methods: list[
     for (t, m), path in paths.items():
         if not path.is_file():
             raise CCDPError(f"--tasks/--methods: no recipe {path}")
+    recipes_of = {key: load_recipe(path, overrides=[f"seed={seed}"], quick=quick) for key, path in paths.items()}
+    if not overwrite:
+        for t, m in paths:
+            check_fresh(out / t / m)
     results = []
-    for (t, m), path in paths.items():
-        recipe = load_recipe(path, overrides=[f"seed={seed}"], quick=quick)
-        result = run_recipe(recipe, out / t / m, seed=seed, progress=progress)
+    for (t, m), recipe in recipes_of.items():
+        result = run_recipe(recipe, out / t / m, seed=seed, progress=progress, overwrite=overwrite)
         results.append(result)
         print(summary_line(result), flush=True)
     write_tables(results, out)
@@ -137,10 +140,8 @@ def write_figures(results: list[dict], out: Path) -> None:
 
 
 def cli_reproduce(args) -> int:
-    tasks = args.tasks.split(",") if args.tasks else None
-    methods = args.methods.split(",") if args.methods else None
-    reproduce(args.out, tasks=tasks, methods=methods, quick=args.quick, seed=args.seed,
-              recipes=getattr(args, "recipes", None))
+    reproduce(args.out, tasks=args.tasks or None, methods=args.methods or None, quick=args.quick, seed=args.seed,
+              recipes=args.recipes, overwrite=args.overwrite)
     print(f"-> {Path(args.out) / 'results.md'}")
     return 0
 

@@ -161,3 +161,27 @@ def test_recipe_file_is_the_resolved_one(trained_dp):
     recipe = load_recipe(trained_dp / "recipe.yaml")
     assert recipe.task == "reach2d" and recipe.train["steps"] == 3000
     assert torch.load(trained_dp / "experts" / "policy.pt", weights_only=True)["format"] == 1
+
+
+def test_run_refuses_to_overwrite_a_trained_run(trained_dp, capsys):
+    before = (trained_dp / "experts" / "policy.pt").read_bytes()
+    code = main(["run", str(trained_dp / "recipe.yaml"), "--out", str(trained_dp)])
+    assert code == 2 and "--overwrite" in capsys.readouterr().err
+    assert (trained_dp / "experts" / "policy.pt").read_bytes() == before
+
+
+def test_reproduce_writes_table_and_figures(tmp_path):
+    recipes = tmp_path / "recipes" / "reach2d"
+    recipes.mkdir(parents=True)
+    tiny = tiny_recipe(tmp_path, "dp", train={"steps": 50, "batch_size": 64, "lr": 1e-3}, demos={"episodes": 20},
+                       eval={"episodes": 8, "max_attempts": 3, "batch_size": 8})
+    shutil.copy(tiny, recipes / "dp.yaml")
+    shutil.copy(tiny, recipes / "ccdp.yaml")  # marks reach2d as a reproducible task
+    out = tmp_path / "out"
+    assert main(["reproduce", "--out", str(out), "--methods", "dp", "--recipes", str(tmp_path / "recipes")]) == 0
+    result = json.loads((out / "reach2d" / "dp" / "results.json").read_text())
+    table = (out / "results.md").read_text()
+    assert f"| reach2d | DP | {100 * result['success_rate']:.0f} |" in table
+    assert (out / "results.csv").read_text().startswith("task,method,episodes")
+    assert (out / "success_rate.png").read_bytes()[:4] == b"\x89PNG"
+    assert main(["reproduce", "--out", str(out), "--methods", "dp", "--recipes", str(tmp_path / "recipes")]) == 2
