@@ -90,6 +90,7 @@ class TaskEnv(EnvBase):
     num_primitives: ClassVar[int] = 0
     has_implicit_objective: ClassVar[bool] = False
     demo_args: ClassVar[dict] = {}  # task_args under which the demonstrator records
+    substeps: ClassVar[int] = 100  # physics steps per waypoint of the default controller
 
     def __init__(
         self,
@@ -142,8 +143,17 @@ class TaskEnv(EnvBase):
         raise NotImplementedError
 
     def execute(self, i: int, chunk: np.ndarray) -> np.ndarray:
-        """Track the waypoints ``chunk`` [p, d_a] in scene ``i``; return the state after each [p, obs_dim]."""
-        raise NotImplementedError
+        """Track the waypoints ``chunk`` [p, d_a] in scene ``i``; return the state after each [p, obs_dim].
+
+        The default controller makes each waypoint the position actuators' target (``ctrl``) for
+        ``substeps`` physics steps; tasks with another controller override this.
+        """
+        states = []
+        for target in chunk:
+            self.datas[i].ctrl[:] = target
+            settle(self.models[i], self.datas[i], self.substeps)
+            states.append(self.observe(i))
+        return np.stack(states)
 
     def outcome(self, i: int) -> Outcome:
         """Read the physical state of scene ``i`` after a chunk."""

@@ -62,7 +62,7 @@ import functools
 
 import numpy as np
 
-from ccdp.tasks.base import ASSETS, Demonstration, Outcome, TaskEnv, mujoco, settle
+from ccdp.tasks.base import ASSETS, Demonstration, Outcome, TaskEnv, mujoco
 from ccdp.tasks.registry import register_task
 
 MECHANISMS = ("lift", "pull", "slide_left", "slide_right")  # mode labels 0..3, joint names in the MJCF
@@ -137,6 +137,7 @@ class DoorOpening(TaskEnv):
     default_execute = 8
     default_budget = 5
     num_modes = len(MECHANISMS)
+    substeps = SUBSTEPS
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
@@ -179,14 +180,6 @@ class DoorOpening(TaskEnv):
 
     def rest_action(self, i: int) -> np.ndarray:
         return self.datas[i].ctrl.copy()  # the hand's current target: zeros at rest
-
-    def execute(self, i: int, chunk: np.ndarray) -> np.ndarray:
-        states = []
-        for target in chunk:
-            self.datas[i].ctrl[:] = target
-            settle(self.models[i], self.datas[i], SUBSTEPS)
-            states.append(self.observe(i))
-        return np.stack(states)
 
     def outcome(self, i: int) -> Outcome:
         """Every chunk is one attempt: success when the door opened ≥ OPENED_TRAVEL, failure otherwise."""

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ccdp.tasks.base import Demonstration, Outcome, TaskEnv, mujoco, settle
+from ccdp.tasks.base import Demonstration, Outcome, TaskEnv, mujoco
 from ccdp.tasks.registry import register_task
 
 GOALS = np.array([[0.65, 0.65], [-0.65, 0.65], [-0.65, -0.65], [0.65, -0.65]])
@@ -42,6 +42,7 @@ class Reach2D(TaskEnv):
     action_high = (1.0, 1.0)
     default_budget = 3
     num_modes = len(GOALS)
+    substeps = SUBSTEPS
     demo_args = {"blocking": False}  # demonstrations show the nominal goal preferences
 
     def configure(self, blocking: bool = True) -> None:
@@ -73,14 +74,6 @@ class Reach2D(TaskEnv):
 
     def rest_action(self, i: int) -> np.ndarray:
         return self.observe(i)
-
-    def execute(self, i: int, chunk: np.ndarray) -> np.ndarray:
-        states = []
-        for target in chunk:
-            self.datas[i].ctrl[:] = target
-            settle(self.models[i], self.datas[i], SUBSTEPS)
-            states.append(self.observe(i))
-        return np.stack(states)
 
     def outcome(self, i: int) -> Outcome:
         position = self.observe(i)
