@@ -159,6 +159,7 @@ RECOVERY = {
     "actions_per_state": (20, integer(1)),
     "w_s": (0.8, number(0, 1)),
     "state_noise": (0.01, number(0)),
+    "mode": ("far", choice("far", "near")),  # near: close pairs, for an experimental `op: not` expert
     "prior": (ABSENT, name),  # default: the graph's base expert
     "state": (ABSENT, name),  # default: the expert conditioned exactly on [observation]
     "sampler": (ABSENT, mapping),  # sampler drawing the candidate actions; default: the recipe's sampler

@@ -14,6 +14,10 @@ trained on pairs synthesized from the other experts:
 4. the recovery expert learns to produce ``a`` given z(a^f) (and x, if it is
    conditioned on the observation).
 
+``mode: near`` (experimental, paper §VI "NOT operation") keeps the opposite
+pairs, ‖z(a) − z(a^f)‖² < δ_z: an expert that samples *near* the failure,
+to be composed with ``op: not``.
+
 Units: δ_z compares key features after min-max normalization to [-1, 1],
 as squared Euclidean distance over the flat feature. For z = action the range
 is the action normalizer's (the env's action bounds); for other features it is
@@ -63,14 +67,23 @@ def feature_normalizer(name: str, demos: TensorDict, action_normalizer: Normaliz
     return Normalizer(z.shape[-1]).fit(z)
 
 
-def pair_mask(z: torch.Tensor, x: torch.Tensor, delta_z: float, delta_x: float) -> torch.Tensor:
+PAIR_MODES = ("far", "near")
+
+
+def pair_mask(z: torch.Tensor, x: torch.Tensor, delta_z: float, delta_x: float, mode: str = "far") -> torch.Tensor:
     """Eq. 6 within groups: ``z`` [S, A, d_z], ``x`` [S, A, d_x] (normalized) -> mask [S, A_f, A] of kept pairs.
 
-    ``mask[s, f, j]`` keeps (a^f = a_{s,f}, a = a_{s,j}) when ‖z_j − z_f‖² > δ_z and ‖x_j − x_f‖² < δ_x.
+    ``mask[s, f, j]`` keeps (a^f = a_{s,f}, a = a_{s,j}) when ‖z_j − z_f‖² > δ_z (``mode="far"``; ``"near"``:
+    ‖z_j − z_f‖² < δ_z) and ‖x_j − x_f‖² < δ_x. Both inequalities are strict; a sample is never paired with
+    itself (j ≠ f).
     """
-    dz = torch.cdist(z, z).square()
-    dx = torch.cdist(x, x).square()
-    return (dz > delta_z) & (dx < delta_x)
+    if mode not in PAIR_MODES:
+        raise RecipeError(f"pairing mode must be one of {', '.join(PAIR_MODES)}, got {mode!r}", key="data.mode")
+    dz = (z.unsqueeze(-2) - z.unsqueeze(-3)).square().sum(-1)  # exact squared distances (cdist rounds)
+    dx = (x.unsqueeze(-2) - x.unsqueeze(-3)).square().sum(-1)
+    apart = dz > delta_z if mode == "far" else dz < delta_z
+    itself = torch.eye(z.shape[-2], dtype=torch.bool, device=z.device)
+    return apart & (dx < delta_x) & ~itself
 
 
 @torch.no_grad()
@@ -113,8 +126,8 @@ def synthesize(
 
     z_raw = synthetic_key_feature(feature, a_raw, demos)  # [S*A, d_z]
     z_norm = feature_normalizer(feature, demos, action_normalizer).normalize(z_raw).reshape(S, A, -1)
-    keep = pair_mask(z_norm, x_norm, float(spec["delta_z"]), float(spec["delta_x"]))
-    keep &= ~torch.eye(A, dtype=torch.bool)  # a sample is not its own recovery
+    mode = spec.get("mode", "far")
+    keep = pair_mask(z_norm, x_norm, float(spec["delta_z"]), float(spec["delta_x"]), mode)
     s_idx, f_idx, j_idx = torch.nonzero(keep, as_tuple=True)
     candidates = S * A * (A - 1)
     if s_idx.numel() > max_pairs:
@@ -130,12 +143,15 @@ def synthesize(
         "states": S, "actions_per_state": A, "candidate_pairs": candidates,
         "kept_pairs": int(keep.sum()), "kept_fraction": float(keep.sum()) / max(candidates, 1),
         "rows": rows.batch_size[0], "delta_z": float(spec["delta_z"]), "delta_x": float(spec["delta_x"]),
-        "w_s": float(spec["w_s"]), "feature": feature,
+        "w_s": float(spec["w_s"]), "feature": feature, "mode": mode,
         "mean_pair_distance": float(torch.cdist(z_norm, z_norm).square()[keep].mean()) if keep.any() else 0.0,
     }
     if rows.batch_size[0] == 0:
-        raise RecipeError(f"the recovery dataset is empty: no pair is further apart than delta_z="
-                          f"{spec['delta_z']} (lower delta_z, or raise w_s / actions_per_state)", key="data.delta_z")
+        relation = "further apart than" if mode == "far" else "closer than"
+        fix = "lower delta_z" if mode == "far" else "raise delta_z"
+        raise RecipeError(f"the recovery dataset is empty: no pair at close states (delta_x={spec['delta_x']}) is "
+                          f"{relation} delta_z={spec['delta_z']} ({fix}, or raise w_s / actions_per_state)",
+                          key="data.delta_z")
     return rows, stats
 
 

@@ -115,7 +115,7 @@ def test_ccdp_recipe_loads_with_defaults():
     assert recipe.expert_data("prior") == [{"source": "demos"}]
     assert recipe.expert_data("recovery") == [{
         "source": "recovery", "delta_z": 0.3, "delta_x": 0.05, "states": 50, "actions_per_state": 8,
-        "w_s": 0.8, "state_noise": 0.01, "feature": "action", "prior": "prior", "state": "state"}]
+        "w_s": 0.8, "state_noise": 0.01, "mode": "far", "feature": "action", "prior": "prior", "state": "state"}]
     assert set(recipe.networks()) == {"prior", "state", "recovery"}
     assert recipe.cfg["quick"] == {"train": {"epochs": 1, "batch_size": 64}, "eval": {"episodes": 4}}
 

@@ -1,0 +1,33 @@
+# EXPERIMENTAL — CCDP with a composed NOT (paper §VI "NOT Operation"; Liu et al. 2022 report it unstable):
+# instead of a recovery expert trained on FAR pairs (‖z − z^f‖² > δ_z, composed with AND), the "near" expert
+# is trained on CLOSE pairs (‖z − z^f‖² < δ_z: it samples around a failure) and is subtracted:
+#   ε̂ = prior + w_s·(state − prior) − Σ_failures w_z·(near(z_i) − prior)
+# Kept for comparison only (benchmarks/avoidance.py); not a default.
+task: reach2d
+method: ccdp_not
+seed: 0
+horizon: {history: 0, predict: 1, execute: 1}
+demos: {episodes: 300}
+experts:
+  prior: {type: mlp, conditions: [], hidden: [128, 128, 128]}
+  state: {type: mlp, conditions: [observation], hidden: [128, 128, 128]}
+  near:
+    type: mlp
+    conditions: [failure]
+    hidden: [128, 128, 128]
+    data: {source: recovery, mode: near, feature: action, delta_z: 0.3, delta_x: 0.05,
+           states: 200, actions_per_state: 20, w_s: 0.8, state_noise: 0.01}
+graph:
+  base: prior
+  terms:
+    - {expert: state, weight: 1.0}
+    - {expert: near, foreach: failures, op: not, weight: 1.0}
+failures: {feature: action, delta_z: 0.3, max_failures: 8}
+diffusion: {schedule: cosine, steps: 100}
+sampler: {type: ddpm}
+train: {epochs: 1, steps: 3000, batch_size: 256, lr: 1.0e-2}
+eval: {episodes: 100, max_attempts: 3, batch_size: 100}
+quick:
+  demos: {episodes: 200}
+  train: {steps: 2000}
+  eval: {episodes: 100}
