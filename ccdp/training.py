@@ -162,10 +162,25 @@ def merge_rows(sources: list[TensorDict], conditions: list[str],
     return torch.cat(merged), {c: torch.cat(p) for c, p in present.items()}
 
 
+def source_weights(tables: list[TensorDict]) -> torch.Tensor:
+    """Row weights giving every data source the same share of each batch (300 demonstrations are not
+    drowned by 50 000 recovery pairs)."""
+    return torch.cat([torch.full((t.batch_size[0],), 1.0 / t.batch_size[0]) for t in tables])
+
+
 # ------------------------------------------------------------------ the loop
 def fit_expert(expert: Expert, rows: TensorDict, present: dict[str, torch.Tensor], train: dict,
-               schedule: NoiseSchedule, *, seed: int, desc: str, log: "LossLog", progress: bool = True) -> Expert:
-    """Train ``expert`` on ``rows`` (ε-prediction MSE) and load its EMA weights; returns it."""
+               schedule: NoiseSchedule, *, seed: int, desc: str, log: "LossLog", progress: bool = True,
+               row_weights: torch.Tensor | None = None) -> Expert:
+    """Train ``expert`` on ``rows`` (ε-prediction MSE) and load its EMA weights; returns it.
+
+    Null conditions of a nullable expert: a condition that every row carries is dropped with probability
+    ``condition_dropout``; a condition that only some rows carry (a shared network's ``failure``, present in
+    the recovery rows only) is null exactly where it is absent, so its null is learned from the rows that
+    lack it (the demonstrations) and never from recovery rows whose actions avoid some failure.
+    ``row_weights`` [M]: draw each batch with replacement in proportion to them (e.g. equal shares per data
+    source); by default every epoch is a fresh permutation.
+    """
     g = torch.Generator().manual_seed(seed)
     conditions = list(expert.conditions)
     for c in conditions:  # fit condition normalizers on the rows where the condition is present
@@ -194,10 +209,13 @@ def fit_expert(expert: Expert, rows: TensorDict, present: dict[str, torch.Tensor
     bar = tqdm(range(steps), desc=desc, unit="step", disable=None if progress else True, leave=False)
     expert.train()
     for step in bar:
-        if cursor + batch > M:
-            order, cursor = torch.randperm(M, generator=g), 0
-        idx = order[cursor:cursor + batch]
-        cursor += batch
+        if row_weights is not None:
+            idx = torch.multinomial(row_weights, batch, replacement=True, generator=g)
+        else:
+            if cursor + batch > M:
+                order, cursor = torch.randperm(M, generator=g), 0
+            idx = order[cursor:cursor + batch]
+            cursor += batch
         a0 = rows["action"][idx]
         t = torch.randint(0, T, (batch,), generator=g)
         noise = torch.randn(a0.shape, generator=g)
@@ -205,7 +223,8 @@ def fit_expert(expert: Expert, rows: TensorDict, present: dict[str, torch.Tensor
         conds = {c: rows[keys.CONDITION_KEYS[c]][idx] for c in conditions}
         null = None
         if expert.nullable:
-            null = {c: (torch.rand(batch, generator=g) < dropout) | ~present[c][idx] for c in conditions}
+            null = {c: ~present[c][idx] if c in absent else torch.rand(batch, generator=g) < dropout
+                    for c in conditions}
         loss = torch.nn.functional.mse_loss(expert.predict(a_t, t, conds, null_mask=null), noise)
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -270,10 +289,16 @@ def save_normalizers(run: Path, normalizers: Normalizers) -> None:
     atomic_save({"format": CHECKPOINT_FORMAT, "state_dict": normalizers.state_dict()}, run / "normalizers.pt")
 
 
+def normalized_feature(recipe: Recipe) -> str:
+    """The key feature whose normalizer a run stores: DP*'s region memory is measured in action space."""
+    feature = recipe.failures["feature"]
+    return feature if feature != "region" else "action"
+
+
 def load_normalizers(run: Path, recipe: Recipe) -> Normalizers:
     info = task_info(recipe.task)
     dims = info.key_feature_dims(recipe.horizon.predict)
-    feature_dim = dims.get(recipe.failures["feature"], dims["action"])
+    feature_dim = dims[normalized_feature(recipe)]
     normalizers = Normalizers.empty(info.action_dim, info.cls.obs_dim, feature_dim)
     state = safe_load(run / "normalizers.pt")
     try:
@@ -292,8 +317,7 @@ def train_run(recipe: Recipe, run: str | Path, demos: TensorDict, *, resume: boo
     if recipe.source is not None:  # where the recipe came from, for the results JSON
         (run / "source.txt").write_text(str(recipe.source) + "\n")
     torch.manual_seed(recipe.seed)
-    feature = recipe.failures["feature"]
-    synth_feature = feature if feature != "region" else "action"
+    synth_feature = normalized_feature(recipe)
     if resume and (run / "normalizers.pt").exists():
         normalizers = load_normalizers(run, recipe)
     else:
@@ -339,7 +363,8 @@ def train_run(recipe: Recipe, run: str | Path, demos: TensorDict, *, resume: boo
                 stats_path.write_text(json.dumps({"sources": [stats]}, indent=2))
             rows, present = merge_rows(tables, list(experts[name].conditions), experts[name].condition_dims)
             fit_expert(experts[name], rows, present, recipe.train_for(name), schedule,
-                       seed=expert_seed(train_seed, name + "/recovery"), desc=name, log=log, progress=progress)
+                       seed=expert_seed(train_seed, name + "/recovery"), desc=name, log=log, progress=progress,
+                       row_weights=source_weights(tables) if len(tables) > 1 else None)
             save_expert(run, name, experts[name], spec)
             check_holes(recipe, run, name, experts, recovery_rows, demos, normalizers, schedule,
                         seed=expert_seed(train_seed, name + "/check"))

@@ -1,0 +1,35 @@
+# CCDP on reach2d with ONE shared denoiser (classifier-free-guidance style): the prior, state and recovery
+# experts are views of a network trained with condition dropout on the demonstrations and then on
+# demonstrations + synthesized recovery pairs; ε_recovery − ε_prior then carries no between-network error.
+task: reach2d
+method: ccdp_shared
+seed: 0
+horizon: {history: 0, predict: 1, execute: 1}
+demos: {episodes: 300}
+experts:
+  net:
+    type: mlp
+    conditions: [observation, failure]
+    condition_dropout: 0.2
+    hidden: [128, 128, 128]
+    data:
+      - {source: demos}
+      - {source: recovery, feature: action, delta_z: 0.3, delta_x: 0.05,
+         states: 200, actions_per_state: 20, w_s: 0.8, state_noise: 0.01}
+  prior: {from: net, conditions: []}
+  state: {from: net, conditions: [observation]}
+  recovery: {from: net, conditions: [failure]}
+graph:
+  base: prior
+  terms:
+    - {expert: state, weight: 1.0}
+    - {expert: recovery, foreach: failures, weight: 1.0}
+failures: {feature: action, delta_z: 0.3, max_failures: 8}
+diffusion: {schedule: cosine, steps: 100}
+sampler: {type: ddpm}
+train: {epochs: 1, steps: 3000, batch_size: 256, lr: 1.0e-2}
+eval: {episodes: 100, max_attempts: 3, batch_size: 100}
+quick:
+  demos: {episodes: 200}
+  train: {steps: 2000}
+  eval: {episodes: 100}
