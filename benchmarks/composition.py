@@ -9,7 +9,13 @@ single expert, the composed graph and the loop back to back, so that load from
 other processes affects them alike (all N of one batch size are timed in the
 same repetitions); the table shows medians.
 
-    python benchmarks/composition.py [--repeats 30] [--threads 1]
+A second table samples ONE action chunk end to end (a ``CCDPPolicy``: every denoising
+step of the sampler, DDPM over T = 100 by default, plus un-normalizing and clipping)
+with the CCDP graph at N ∈ {0, 1, 2, 4, 8, 16} recorded failures and with DP (one expert
+on [observation, history], ``graph: policy``), timed round-robin in the same
+repetitions, as ratios CCDP(N) / DP and CCDP(N) / CCDP(0).
+
+    python benchmarks/composition.py [--repeats 30] [--threads 1] [--parts eps sampling]
 """
 
 from __future__ import annotations
@@ -23,7 +29,9 @@ from tensordict import TensorDict
 
 from ccdp import keys
 from ccdp.composers import compose
-from ccdp.experts import build_expert
+from ccdp.diffusion import build_sampler, build_schedule
+from ccdp.experts import Normalizer, build_expert
+from ccdp.policy import CCDPPolicy
 
 HIDDEN = [256, 512, 1024]
 GRAPH = {
@@ -44,7 +52,7 @@ def build(action_shape, obs_dim, history_dim, device):
         name: build_expert({"type": "mlp", "conditions": conditions, "hidden": HIDDEN}, action_shape=action_shape,
                            condition_shapes=shapes, name=name).to(device).eval()
         for name, conditions in [("prior", []), ("state", ["observation"]), ("history", ["history"]),
-                                 ("recovery", ["failure"])]
+                                 ("recovery", ["failure"]), ("policy", ["observation", "history"])]
     }
     return experts, z_dim
 
@@ -108,6 +116,43 @@ def measure_round_robin(fns: dict, repeats: int, warmup: int, budget_s: float, d
     return {name: statistics.median(values) for name, values in times.items()}
 
 
+def make_policy(graph, experts, action_shape, sampler_spec: dict, device) -> CCDPPolicy:
+    """The rollout's policy over ``graph``: sampler + composed ε + un-normalizing and clipping."""
+    schedule = build_schedule({"schedule": "cosine", "steps": 100}).to(device)
+    sampler = build_sampler(sampler_spec, schedule)
+    L, D = action_shape
+    return CCDPPolicy(compose(graph, experts).to(device), sampler, Normalizer(D).to(device), predict=L, execute=L,
+                      action_low=[-1.0] * D, action_high=[1.0] * D, seed=0).to(device)
+
+
+def sampling_table(experts, args, action_shape, z_dim, device) -> None:
+    """One action chunk per call, CCDP at each N vs DP, timed round-robin in the same repetitions."""
+    sampler_spec = {"type": args.sampler, **({"steps": args.sampler_steps} if args.sampler == "ddim" else {})}
+    ccdp = make_policy(GRAPH, experts, action_shape, sampler_spec, device)
+    dp = make_policy("policy", experts, action_shape, sampler_spec, device)
+    steps = len(ccdp.sampler.timesteps())
+    print(f"\nsampling one action chunk: {args.sampler} ({steps} denoising steps), CCDPPolicy "
+          f"(CCDP: {ccdp.eps.formula()};  DP: {dp.eps.formula()}); medians, ratios from the same repetitions")
+    rows = {}
+    with torch.no_grad():
+        for batch in args.sample_batches:
+            tds = {n: make_td(batch, n, action_shape, args.obs_dim, args.history_dim, z_dim, device)
+                   for n in args.sample_failures}
+            fns = {"dp": lambda td=tds[args.sample_failures[0]]: dp(td.clone())}
+            for n, td in tds.items():
+                fns[n] = lambda td=td: ccdp(td.clone())
+            medians = measure_round_robin(fns, args.sample_repeats, 1, args.budget, device)
+            for n in args.sample_failures:
+                rows[batch, n] = (medians["dp"], medians[n])
+    header = f"{'batch':>5} {'N':>4} | {'DP ms':>9} {'CCDP ms':>9} | {'CCDP/DP':>8} {'CCDP(N)/CCDP(0)':>16}"
+    print(header)
+    print("-" * len(header))
+    for (batch, n), (t_dp, t_ccdp) in rows.items():
+        zero = rows.get((batch, 0), (None, None))[1]
+        rel = f"{t_ccdp / zero:>15.2f}x" if zero else f"{'—':>16}"
+        print(f"{batch:>5} {n:>4} | {t_dp * 1e3:>9.2f} {t_ccdp * 1e3:>9.2f} | {t_ccdp / t_dp:>7.2f}x {rel}")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=30, help="timed repetitions per case (median taken)")
@@ -121,6 +166,14 @@ def main(argv=None):
     parser.add_argument("--history-dim", type=int, default=24)
     parser.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (e.g. 1)")
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--parts", nargs="+", choices=["eps", "sampling"], default=["eps", "sampling"],
+                        help="which tables: one ε evaluation, and/or sampling one action chunk")
+    parser.add_argument("--sample-failures", type=int, nargs="+", default=[0, 1, 2, 4, 8, 16],
+                        help="N values for the sampling table")
+    parser.add_argument("--sample-batches", type=int, nargs="+", default=[1], help="batch sizes (chunks per call)")
+    parser.add_argument("--sample-repeats", type=int, default=10, help="timed repetitions per sampling case")
+    parser.add_argument("--sampler", choices=["ddpm", "ddim"], default="ddpm")
+    parser.add_argument("--sampler-steps", type=int, default=10, help="DDIM steps (with --sampler ddim)")
     args = parser.parse_args(argv)
 
     if args.threads:
@@ -133,6 +186,14 @@ def main(argv=None):
     print(f"ccdp composition benchmark: MLP experts {HIDDEN}, action chunk {action_shape}, z dim {z_dim}, "
           f"device {device}, threads {torch.get_num_threads()}, torch {torch.__version__}")
     print(f"graph: {composed.formula()}")
+    if "eps" in args.parts:
+        eps_tables(experts, composed, single, args, action_shape, z_dim, device)
+    if "sampling" in args.parts:
+        sampling_table(experts, args, action_shape, z_dim, device)
+
+
+def eps_tables(experts, composed, single, args, action_shape, z_dim, device) -> None:
+    """The cost of one composed ε evaluation (vs one expert and vs a per-failure loop), and where it goes."""
     print("ratio = time of one ε evaluation / time of one single-expert (state) evaluation; medians\n")
 
     results = {}
