@@ -168,7 +168,7 @@ DATA_SOURCES = {"demos": {}, "recovery": RECOVERY}
 TOP_LEVEL_KEYS = ("task", "method", "task_args", "seed", "plugins", "horizon", "demos", "experts", "graph", "failures",
                   "selector", "diffusion", "sampler", "train", "eval", "quick")
 REQUIRED_KEYS = ("task", "experts", "graph")
-EXPERT_KEYS = ("type", "conditions", "condition_dropout", "data", "train")  # plus the type's own options
+EXPERT_KEYS = ("type", "conditions", "condition_dropout", "data", "train", "residual")  # plus the type's own options
 VIEW_KEYS = ("from", "conditions")
 
 
@@ -533,7 +533,33 @@ def _experts(spec: Any, dims: TaskDims, out: dict) -> dict[str, dict]:
     for expert in experts:
         if "from" in experts[expert]:
             _check_view(expert, experts)
+        elif "residual" in experts[expert]:
+            _check_residual(expert, experts)
     return experts
+
+
+def _check_residual(expert: str, experts: dict[str, dict]) -> None:
+    """``residual: BASE``: the expert learns a correction on top of BASE (frozen), ε = ε_BASE + Δ_θ, so that
+    the difference ε − ε_BASE the composer sums is Δ_θ alone (zero where the data agree with BASE)."""
+    key = f"experts.{expert}.residual"
+    base = experts[expert]["residual"]
+    if not isinstance(base, str) or base not in experts:
+        raise RecipeError(f"no expert {_describe(base)} (experts: {', '.join(experts)})", key=key)
+    spec, base_spec = experts[expert], experts[base]
+    if base == expert or "from" in base_spec or "residual" in base_spec:
+        raise RecipeError(f"{base!r} must be another network of its own (not a view, not itself residual)", key=key)
+    if any(s["source"] != "demos" for s in _sources(base_spec)):
+        raise RecipeError(f"{base!r} must be trained on the demonstrations only (it is frozen first)", key=key)
+    if any(s["source"] != "recovery" for s in _sources(spec)):
+        raise RecipeError("a residual expert must learn from recovery data only (trained after its base)", key=key)
+    extra = [c for c in base_spec.get("conditions", []) if c not in spec.get("conditions", [])]
+    if extra:
+        raise RecipeError(f"{base!r} needs condition(s) {', '.join(extra)} that {expert!r} lacks", key=key)
+
+
+def _sources(spec: dict) -> list[dict]:
+    data = spec.get("data", {"source": "demos"})
+    return data if isinstance(data, list) else [data]
 
 
 def _conditions(value: Any, key: str) -> list[str]:
@@ -560,6 +586,8 @@ def _network(entry: dict, key: str, types: Iterable[str], dims: TaskDims, select
     spec["condition_dropout"] = number(0, below=1)(entry.get("condition_dropout", 0.0), f"{key}.condition_dropout")
     spec["train"] = check_section(entry.get("train"), TRAIN, f"{key}.train", fill=False)
     spec["data"] = _data(entry.get("data", {"source": "demos"}), f"{key}.data", spec["conditions"])
+    if "residual" in entry:
+        spec["residual"] = name(entry["residual"], f"{key}.residual")
     return spec
 
 

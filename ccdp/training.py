@@ -101,6 +101,8 @@ def build_networks(recipe: Recipe) -> dict[str, Expert]:
     for name, spec in recipe.experts.items():
         if "from" in spec:
             experts[name] = ExpertView(experts[spec["from"]], conditions=list(spec.get("conditions", [])), name=name)
+        elif "residual" in spec:
+            experts[name].core.set_residual_base(experts[spec["residual"]].core)  # mlp: zero_init starts Δ at 0
     return experts
 
 
@@ -308,6 +310,15 @@ def load_normalizers(run: Path, recipe: Recipe) -> Normalizers:
     return normalizers
 
 
+def save_region_frequencies(run: Path, regions: torch.Tensor) -> None:
+    """``RUN/regions.json``: the share of the demonstration rows in each region (one-hot ``regions`` [M, R])."""
+    counts = regions.sum(0)
+    payload = {"counts": counts.long().tolist(), "frequencies": (counts / counts.sum()).tolist()}
+    tmp = run / "regions.json.tmp"
+    tmp.write_text(json.dumps(payload, indent=2) + "\n")
+    tmp.replace(run / "regions.json")
+
+
 def train_run(recipe: Recipe, run: str | Path, demos: TensorDict, *, resume: bool = False,
               progress: bool = True) -> dict[str, Expert]:
     """Train every expert of ``recipe`` on ``demos`` into the run directory ``run``; returns the experts."""
@@ -327,6 +338,8 @@ def train_run(recipe: Recipe, run: str | Path, demos: TensorDict, *, resume: boo
     experts = build_networks(recipe)
     specs = typed_experts(recipe)
     base_rows = demo_rows(recipe, demos, normalizers)
+    if recipe.selector:  # DP*: the demonstrated share of every region, for `mode: frequency`
+        save_region_frequencies(run, base_rows[keys.REGION])
     log = LossLog(run / "train_log.csv")
     train_seed = recipe.train.get("seed")
     train_seed = recipe.seed if train_seed is None else int(train_seed)

@@ -341,3 +341,28 @@ def test_unet_output_per_sample_independent_of_batch():
 def test_mlp_zero_init_outputs_zero():
     expert = build_expert({"type": "mlp", **TINY, "zero_init": True}, action_shape=(2, 2))
     assert torch.equal(expert.predict(torch.randn(3, 2, 2), torch.zeros(3)), torch.zeros(3, 2, 2))
+
+
+def test_residual_expert_is_its_frozen_base_plus_a_trained_correction(tmp_path):
+    """``residual: prior``: ε_recovery = ε_prior + Δ; with zero_init Δ = 0 at first; the base is not saved
+    with it and receives no gradient."""
+    from pathlib import Path
+
+    from ccdp.recipe import load_recipe
+    from ccdp.training import build_networks
+
+    recipe = load_recipe(Path(__file__).resolve().parents[1] / "recipes" / "button_pressing" / "ccdp.yaml")
+    assert recipe.experts["recovery"]["residual"] == "prior"
+    experts = build_networks(recipe)
+    prior, recovery = experts["prior"], experts["recovery"]
+    noisy, t = torch.randn(6, 1, 2), torch.randint(0, 100, (6,))
+    failure = torch.randn(6, 2)
+    torch.testing.assert_close(recovery.predict(noisy, t, {"failure": failure}), prior.predict(noisy, t, {}))
+    assert not any(k.startswith("prior") or "residual" in k for k in recovery.state_dict())
+    with torch.no_grad():
+        recovery.net.out.bias.fill_(0.5)
+    out = recovery.predict(noisy, t, {"failure": failure})
+    torch.testing.assert_close(out - prior.predict(noisy, t, {}), torch.full_like(out, 0.5))
+    out.sum().backward()
+    assert recovery.net.out.bias.grad is not None
+    assert all(p.grad is None for p in prior.parameters())

@@ -31,7 +31,7 @@ from ccdp.experts.normalizer import Normalizer
 #: Spec keys every expert type accepts.
 COMMON_SPEC_KEYS = ("type", "conditions", "condition_dropout", "nullable", "name")
 #: Spec keys that are not about the architecture (data, training, views); factories ignore them.
-NON_ARCHITECTURE_KEYS = ("data", "train", "from")
+NON_ARCHITECTURE_KEYS = ("data", "train", "from", "residual")
 
 ExpertFactory = Callable[[dict, tuple, dict], "Expert"]
 _REGISTRY: dict[str, ExpertFactory] = {}
@@ -103,6 +103,19 @@ class ExpertCore(nn.Module):
             present = keep.to(value.dtype)
         return torch.cat([value, present], dim=-1)
 
+    @property
+    def residual_base(self) -> "ExpertCore | None":
+        """The frozen core this one corrects (``residual:`` in a recipe), or None."""
+        return self.__dict__.get("_residual_base")
+
+    def set_residual_base(self, base: "ExpertCore") -> None:
+        """ε = ε_base + net(...): ``base`` is held by reference, not as a submodule, so it is neither
+        trained nor saved with this expert; its conditions must be among this expert's."""
+        missing = [c for c in base.conditions if c not in self.conditions]
+        if missing:
+            raise ValueError(f"a residual base needs conditions {missing} this expert lacks")
+        self.__dict__["_residual_base"] = base
+
     def predict(
         self,
         noisy_action: torch.Tensor,
@@ -133,6 +146,11 @@ class ExpertCore(nn.Module):
                 f"expert {expert_name or '<unnamed>'!r}: its net returned shape {tuple(eps.shape)}, "
                 f"expected the noisy action's {tuple(action.shape)}"
             )
+        base = self.residual_base
+        if base is not None:
+            with torch.no_grad():  # the base is frozen
+                base_eps = base.predict(action, t, {c: conditions.get(c) for c in base.conditions})
+            eps = eps + base_eps
         return eps.reshape(noisy_action.shape)
 
 
@@ -262,6 +280,19 @@ class Expert(_ExpertLike):
         super().__init__(core, conditions, all_keys, name)
         self.condition_dropout = float(condition_dropout)
 
+    @property
+    def residual_base(self) -> "ExpertCore | None":
+        """The frozen core this one corrects (``residual:`` in a recipe), or None."""
+        return self.__dict__.get("_residual_base")
+
+    def set_residual_base(self, base: "ExpertCore") -> None:
+        """ε = ε_base + net(...): ``base`` is held by reference, not as a submodule, so it is neither
+        trained nor saved with this expert; its conditions must be among this expert's."""
+        missing = [c for c in base.conditions if c not in self.conditions]
+        if missing:
+            raise ValueError(f"a residual base needs conditions {missing} this expert lacks")
+        self.__dict__["_residual_base"] = base
+
     def predict(
         self,
         noisy_action: torch.Tensor,
@@ -322,6 +353,19 @@ class ExpertView(_ExpertLike):
     @property
     def base(self) -> Expert:
         return self.__dict__["_base_expert"]
+
+    @property
+    def residual_base(self) -> "ExpertCore | None":
+        """The frozen core this one corrects (``residual:`` in a recipe), or None."""
+        return self.__dict__.get("_residual_base")
+
+    def set_residual_base(self, base: "ExpertCore") -> None:
+        """ε = ε_base + net(...): ``base`` is held by reference, not as a submodule, so it is neither
+        trained nor saved with this expert; its conditions must be among this expert's."""
+        missing = [c for c in base.conditions if c not in self.conditions]
+        if missing:
+            raise ValueError(f"a residual base needs conditions {missing} this expert lacks")
+        self.__dict__["_residual_base"] = base
 
     def predict(
         self,
