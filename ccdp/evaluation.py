@@ -93,8 +93,17 @@ def build_policy(run: TrainedRun, seed: int = 0) -> CCDPPolicy:
 
 
 def _region_frequencies(run: TrainedRun) -> torch.Tensor | None:
+    """The demonstrated region shares written by training (``RUN/regions.json``); needed by ``mode: frequency``."""
     path = run.path / "regions.json"
-    return torch.tensor(json.loads(path.read_text())["frequencies"]) if path.exists() else None
+    if not path.exists():
+        if run.recipe.selector["mode"] == "frequency":
+            raise CheckpointError(f"{path}: missing; selector.mode 'frequency' needs the region shares that "
+                                  "training writes (retrain the run)")
+        return None
+    try:
+        return torch.tensor(json.loads(path.read_text())["frequencies"])
+    except (ValueError, KeyError, TypeError) as e:
+        raise CheckpointError(f"{path}: unreadable region shares ({e}); retrain the run") from None
 
 
 def make_eval_env(recipe: Recipe, batch_size: int, seed: int) -> TransformedEnv:

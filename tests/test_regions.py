@@ -49,3 +49,27 @@ def test_frequency_mode_follows_the_demonstrations():
     selector = RegionSelector(3, frequencies=torch.tensor([8.0, 1.0, 1.0]), mode="frequency")
     picks = selector(_memory([[]] * 2000, R=3), generator=torch.Generator().manual_seed(1)).argmax(-1)
     assert abs((picks == 0).float().mean().item() - 0.8) < 0.05
+
+
+def test_training_records_region_shares_that_frequency_mode_needs(tmp_path):
+    from pathlib import Path
+
+    import pytest
+
+    from ccdp.data import record_demos
+    from ccdp.errors import CheckpointError
+    from ccdp.evaluation import TrainedRun, _region_frequencies
+    from ccdp.recipe import load_recipe
+    from ccdp.training import demo_rows, save_region_frequencies, Normalizers
+
+    recipe_path = Path(__file__).resolve().parents[1] / "recipes" / "reach2d" / "dp_star.yaml"
+    recipe = load_recipe(recipe_path, overrides=["selector.mode=frequency"])
+    demos, _ = record_demos("reach2d", 200, seed=0, progress=False)
+    run = TrainedRun(tmp_path, recipe, {}, None)
+    with pytest.raises(CheckpointError, match="regions.json: missing"):
+        _region_frequencies(run)
+    rows = demo_rows(recipe, demos, Normalizers.fit(demos, "action", ((-1, -1), (1, 1))))
+    save_region_frequencies(tmp_path, rows[keys.REGION])
+    shares = torch.bincount(demos[keys.MODE].long(), minlength=4).float() / demos.batch_size[0]
+    assert torch.allclose(_region_frequencies(run), shares)
+    assert shares[0] > shares[3]  # the skewed goal frequencies of reach2d
