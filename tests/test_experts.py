@@ -366,3 +366,16 @@ def test_residual_expert_is_its_frozen_base_plus_a_trained_correction(tmp_path):
     out.sum().backward()
     assert recovery.net.out.bias.grad is not None
     assert all(p.grad is None for p in prior.parameters())
+
+
+def test_offset_from_feeds_the_offset_between_noisy_chunk_and_failure():
+    spec = {"type": "mlp", "conditions": ["failure"], "hidden": [16], "offset_from": "failure"}
+    expert = build_expert(spec, action_shape=(2, 2), condition_shapes={"failure": (4,)})
+    assert expert.net.offset_from == 0
+    # the context holds the time embedding (64), the failure (4) and the offset (4)
+    assert expert.net.layers[0].in_features == 4 + 64 + 4 + 4
+    noisy, t, z = torch.randn(3, 2, 2), torch.tensor([1, 5, 9]), torch.randn(3, 4)
+    assert expert.predict(noisy, t, {"failure": z}).shape == (3, 2, 2)
+    with pytest.raises(RecipeError, match="L·D = 4") as err:
+        build_expert(spec, action_shape=(2, 2), condition_shapes={"failure": (3,)})
+    assert err.value.key == "offset_from"

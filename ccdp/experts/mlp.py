@@ -4,10 +4,16 @@ The action chunk a^k [B, L, D] is flattened to L·D values. The diffusion step k
 goes through a sinusoidal embedding and a small MLP. The conditions are either
 concatenated to the input (``conditioning: concat``, the default) or modulate
 every hidden layer through FiLM (``conditioning: film``).
+
+``offset_from: failure`` (for a recovery expert whose key feature is the action chunk
+itself) also feeds the net the offset a^k − z between the noisy chunk and that
+condition, so that "stay away from z" is a function of one vector (a hole is a
+radial function of the offset) rather than of two the net must learn to subtract.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -25,6 +31,7 @@ from ccdp.experts.base import (
     spec_int_list,
     spec_nullable,
 )
+from ccdp.errors import RecipeError
 from ccdp.experts.embeddings import ACTIVATIONS, FiLM, TimeEmbedding
 
 CONDITIONING = ("concat", "film")
@@ -42,6 +49,8 @@ class MLPDenoiser(nn.Module):
             ``film`` (they modulate every hidden layer).
         activation: ``mish`` or ``silu``.
         zero_init: start the output layer at zero (ε = 0 before training).
+        offset_from: index of a condition of width L·D (its first L·D values when nullable): the
+            offset ``noisy_action − condition`` joins the context.
     """
 
     def __init__(
@@ -53,6 +62,7 @@ class MLPDenoiser(nn.Module):
         conditioning: str = "concat",
         activation: str = "mish",
         zero_init: bool = False,
+        offset_from: int | None = None,
     ):
         super().__init__()
         if conditioning not in CONDITIONING:
@@ -60,7 +70,8 @@ class MLPDenoiser(nn.Module):
         self.action_shape = tuple(action_shape)
         self.conditioning = conditioning
         action_dim = self.action_shape[0] * self.action_shape[1]
-        context_dim = time_embed + sum(condition_dims)
+        self.offset_from = offset_from
+        context_dim = time_embed + sum(condition_dims) + (action_dim if offset_from is not None else 0)
         self.time_embedding = TimeEmbedding(time_embed)
         first = action_dim + (context_dim if conditioning == "concat" else 0)
         widths = [first, *hidden]
@@ -74,8 +85,9 @@ class MLPDenoiser(nn.Module):
 
     def forward(self, noisy_action: torch.Tensor, t: torch.Tensor, *conditions: torch.Tensor) -> torch.Tensor:
         batch = noisy_action.shape[0]
-        context = torch.cat([self.time_embedding(t), *conditions], dim=-1)
         h = noisy_action.reshape(batch, -1)
+        offsets = [] if self.offset_from is None else [h - conditions[self.offset_from][:, : h.shape[1]]]
+        context = torch.cat([self.time_embedding(t), *conditions, *offsets], dim=-1)
         if self.films is None:
             h = torch.cat([h, context], dim=-1)
             for layer in self.layers:
@@ -89,9 +101,20 @@ class MLPDenoiser(nn.Module):
 @register_expert("mlp")
 def build_mlp(spec: dict, action_shape: tuple, condition_shapes: dict) -> Expert:
     """Recipe keys: ``hidden`` ([256, 256, 256]), ``time_embed`` (64), ``conditioning``
-    (concat | film), ``activation`` (mish | silu), ``zero_init`` (false)."""
-    check_spec_keys(spec, ("hidden", "time_embed", "conditioning", "activation", "zero_init"), kind="expert type 'mlp'")
+    (concat | film), ``activation`` (mish | silu), ``zero_init`` (false), ``offset_from`` (none)."""
+    check_spec_keys(spec, ("hidden", "time_embed", "conditioning", "activation", "zero_init", "offset_from"),
+                    kind="expert type 'mlp'")
     conditions = spec_conditions(spec, condition_shapes)
+    offset_from = spec.get("offset_from")
+    if offset_from is not None:
+        width = action_shape[0] * action_shape[1]
+        if offset_from not in conditions:
+            raise RecipeError(f"names {offset_from!r}, not one of the expert's conditions {conditions}",
+                              key="offset_from")
+        if math.prod(condition_shapes.get(offset_from, ())) != width:
+            raise RecipeError(f"condition {offset_from!r} must have L·D = {width} values (the action chunk's) "
+                              f"to be subtracted from it", key="offset_from")
+        offset_from = conditions.index(offset_from)
     nullable = spec_nullable(spec)
     zero_init = spec_bool(spec, "zero_init", False)
     net = MLPDenoiser(
@@ -102,6 +125,7 @@ def build_mlp(spec: dict, action_shape: tuple, condition_shapes: dict) -> Expert
         conditioning=spec_choice(spec, "conditioning", "concat", CONDITIONING),
         activation=spec_choice(spec, "activation", "mish", ACTIVATIONS),
         zero_init=zero_init,
+        offset_from=offset_from,
     )
     return Expert(
         net, conditions, condition_shapes=condition_shapes, nullable=nullable, action_shape=action_shape
