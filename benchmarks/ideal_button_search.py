@@ -17,6 +17,11 @@ tests/test_task_button_pressing.py). Within a budget of N presses:
     seeded restarts) gives a near-optimal n-point covering; the presses are
     then ordered greedily (each covers the most area not yet covered), which
     gives the mean attempts. A greedy max-coverage sequence is shown beside it.
+(c) the exact avoidance target of CCDP for a given δ_z: uniform targets, each
+    rejected while it lies within δ_z of a press already failed (rejection
+    sampling from the demonstrations minus the failed holes; uniform again once
+    the holes cover everything). δ_z is squared distance in the normalized
+    action space [-1, 1]², so the hole radius is sqrt(δ_z)/2 of the side.
 
 Numpy only. Run: python benchmarks/ideal_button_search.py [--help]
 """
@@ -177,6 +182,28 @@ def greedy_sequence(samples, candidates, n, radius, budget) -> dict:
     return search_figures(covers[:, chosen], budget)
 
 
+def avoidance_target(radius, low, high, budget, hole, episodes, rng, candidates: int = 512) -> dict:
+    """Monte Carlo of (c): success rate and mean attempts with holes of radius ``hole`` around failures."""
+    low, high = np.asarray(low), np.asarray(high)
+    successes, attempts = 0, 0
+    for _ in range(episodes):
+        button = rng.uniform(low, high)
+        failed = np.empty((0, 2))
+        for k in range(1, budget + 1):
+            draws = rng.uniform(low, high, size=(candidates, 2))
+            if len(failed):
+                free = ((draws[:, None, :] - failed[None]) ** 2).sum(-1).min(1) > hole**2
+                draws = draws[free] if free.any() else draws
+            press = draws[0]
+            if ((press - button) ** 2).sum() < radius**2:
+                successes, attempts = successes + 1, attempts + k
+                break
+            failed = np.vstack([failed, press])
+        else:
+            attempts += budget
+    return {"success": successes / episodes, "mean_attempts": attempts / episodes}
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--radius", type=float, default=EFFECTIVE_PRESS_RADIUS, help="press radius r (default: the task's)")
@@ -187,6 +214,9 @@ def main(argv=None) -> None:
     parser.add_argument("--iterations", type=int, default=60, help="Lloyd iterations")
     parser.add_argument("--minimax", type=int, default=20, help="minimax (covering radius) refinement iterations after Lloyd")
     parser.add_argument("--sizes", default="", help="pattern sizes n to tabulate, e.g. 16,20,24,30 (default: a few up to the budget)")
+    parser.add_argument("--delta-z", type=float, nargs="+", default=[0.09, 0.16, 0.3],
+                        help="δ_z values for (c), squared distance in normalized units")
+    parser.add_argument("--avoidance-episodes", type=int, default=3000, help="Monte Carlo episodes of (c)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
 
@@ -220,6 +250,15 @@ def main(argv=None) -> None:
     print(f"\nideal search within {N} presses: coverage (= success rate) {best_coverage:.4f}, "
           f"mean attempts {full[n_best]['mean_attempts']:.2f} (pattern of {n_best} presses)")
     print(f"uniform random search: success {rs['monte_carlo']:.3f}, mean attempts {rs['mean_attempts']:.2f}")
+
+    side = float(np.asarray(high)[0] - np.asarray(low)[0])
+    print(f"\n(c) exact avoidance target (uniform targets minus holes around failed presses), "
+          f"{args.avoidance_episodes} episodes")
+    for delta_z in args.delta_z:
+        hole = np.sqrt(delta_z) / 2 * side
+        t = avoidance_target(r, low, high, N, hole, args.avoidance_episodes, rng)
+        print(f"  delta_z {delta_z:.3f} (hole radius {hole:.3f}): success {t['success']:.3f}, "
+              f"mean attempts {t['mean_attempts']:.2f}")
 
 
 if __name__ == "__main__":
