@@ -13,7 +13,7 @@ demos: {episodes: 2000}
 experts:
   policy: {type: mlp, conditions: [observation, region], hidden: [256, 256, 256]}
 graph: policy
-failures: {feature: region}
+failures: {feature: region, delta_z: 0.16}   # delta_z: only for measuring repeat_failure_rate (in action space)
 selector: {type: region, regions: grid, bins: [5, 5], mode: uniform}
 diffusion: {schedule: cosine, steps: 100}
 sampler: {type: ddpm}
