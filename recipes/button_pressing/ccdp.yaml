@@ -13,9 +13,10 @@ experts:
     type: mlp
     conditions: [failure]
     hidden: [256, 256, 256]
-    residual: prior     # ε_recovery = ε_prior (frozen) + Δ: the composed difference is Δ alone
-    zero_init: true     # Δ starts at 0
-    train: {lr: 1.0e-2}
+    residual: prior        # ε_recovery = ε_prior (frozen) + Δ: the composed difference is Δ alone
+    zero_init: true        # Δ starts at 0
+    offset_from: failure   # the net also sees a^k − z: the hole is a radial function of it
+    train: {lr: 3.0e-3, steps: 20000}   # a hole this small needs long training (3000 steps: hole ratio 0.94)
     data: {source: recovery, feature: action, delta_z: 0.16, delta_x: 0.05,
            states: 1000, actions_per_state: 20, w_s: 0.8, state_noise: 0.01}
 graph:
@@ -31,4 +32,5 @@ eval: {episodes: 100, max_attempts: 30, batch_size: 100}
 quick:
   demos: {episodes: 1000}
   train: {steps: 1000}
+  experts: {recovery: {train: {steps: 4000}}}
   eval: {episodes: 100}
