@@ -24,8 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import torch
@@ -44,7 +42,8 @@ from ccdp.policy import CCDPPolicy
 from ccdp.recipe import Recipe, load_recipe
 from ccdp.regions import RegionSelector, num_regions
 from ccdp.tasks import make_env, task_info
-from ccdp.training import Normalizers, build_networks, load_expert_weights, load_normalizers, typed_experts
+from ccdp.training import (Normalizers, build_networks, load_expert_weights, load_normalizers, normalized_feature,
+                           typed_experts, write_json)
 
 
 @dataclasses.dataclass
@@ -176,7 +175,7 @@ def evaluate(run: TrainedRun | str | Path, episodes: int, seed: int = 0, batch_s
         env = make_eval_env(recipe, n, seed=seed * 7919 + c)
         policy = build_policy(run, seed=seed * 7919 + c)
         batch = collect_episodes(env, policy, max_steps)
-        parts.append(episode_metrics(batch, recipe, run.normalizers, _repeat_feature(recipe)))
+        parts.append(episode_metrics(batch, recipe, run.normalizers, normalized_feature(recipe)))
         env.close()
         bar.update(n)
     bar.close()
@@ -199,7 +198,7 @@ def evaluate(run: TrainedRun | str | Path, episodes: int, seed: int = 0, batch_s
         "successes": success.tolist(),
         "success_by_attempt": by_attempt,
         "diverged_samples": total("diverged"),
-        "repeat_feature": _repeat_feature(recipe),
+        "repeat_feature": normalized_feature(recipe),
         "delta_z": float(recipe.failures["delta_z"]),
         "max_attempts": budget,
         "recipe": recipe_origin(run),
@@ -210,23 +209,6 @@ def recipe_origin(run: TrainedRun) -> str:
     """The recipe file the run was trained from (recorded at training time), else its resolved copy."""
     source = run.path / "source.txt"
     return source.read_text().strip() if source.exists() else str(run.path / "recipe.yaml")
-
-
-def _repeat_feature(recipe: Recipe) -> str:
-    """Repeats are measured in the task's key-feature space; DP*'s region memory measures in action space."""
-    feature = recipe.failures["feature"]
-    return "action" if feature == "region" else feature
-
-
-def write_json(obj: dict, path: str | Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, indent=2)
-        f.write("\n")
-    os.replace(tmp, path)
-    return path
 
 
 def summary_line(result: dict) -> str:

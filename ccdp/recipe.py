@@ -293,8 +293,7 @@ class Recipe:
 
     def expert_data(self, network: str) -> list[dict]:
         """The datasets a network trains on, as a list (defaults filled)."""
-        data = self.experts[network]["data"]
-        return list(data) if isinstance(data, list) else [data]
+        return data_sources(self.experts[network])
 
     def expert_train(self, network: str) -> dict:
         """The training settings of one network: the recipe's ``train`` with its own ``train`` over it."""
@@ -548,18 +547,19 @@ def _check_residual(expert: str, experts: dict[str, dict]) -> None:
     spec, base_spec = experts[expert], experts[base]
     if base == expert or "from" in base_spec or "residual" in base_spec:
         raise RecipeError(f"{base!r} must be another network of its own (not a view, not itself residual)", key=key)
-    if any(s["source"] != "demos" for s in _sources(base_spec)):
+    if any(s["source"] != "demos" for s in data_sources(base_spec)):
         raise RecipeError(f"{base!r} must be trained on the demonstrations only (it is frozen first)", key=key)
-    if any(s["source"] != "recovery" for s in _sources(spec)):
+    if any(s["source"] != "recovery" for s in data_sources(spec)):
         raise RecipeError("a residual expert must learn from recovery data only (trained after its base)", key=key)
     extra = [c for c in base_spec.get("conditions", []) if c not in spec.get("conditions", [])]
     if extra:
         raise RecipeError(f"{base!r} needs condition(s) {', '.join(extra)} that {expert!r} lacks", key=key)
 
 
-def _sources(spec: dict) -> list[dict]:
-    data = spec.get("data", {"source": "demos"})
-    return data if isinstance(data, list) else [data]
+def data_sources(spec: dict) -> list[dict]:
+    """The data sources of one expert entry, as a list (a network with no ``data`` learns from the demos)."""
+    data = spec.get("data") or {"source": "demos"}
+    return list(data) if isinstance(data, list) else [data]
 
 
 def _conditions(value: Any, key: str) -> list[str]:

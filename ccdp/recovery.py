@@ -70,6 +70,11 @@ def feature_normalizer(name: str, demos: TensorDict, action_normalizer: Normaliz
 PAIR_MODES = ("far", "near")
 
 
+def squared_distances(v: torch.Tensor) -> torch.Tensor:
+    """``v`` [..., A, d] -> [..., A, A] exact squared Euclidean distances (``torch.cdist`` rounds)."""
+    return (v.unsqueeze(-2) - v.unsqueeze(-3)).square().sum(-1)
+
+
 def pair_mask(z: torch.Tensor, x: torch.Tensor, delta_z: float, delta_x: float, mode: str = "far") -> torch.Tensor:
     """Eq. 6 within groups: ``z`` [S, A, d_z], ``x`` [S, A, d_x] (normalized) -> mask [S, A_f, A] of kept pairs.
 
@@ -79,8 +84,7 @@ def pair_mask(z: torch.Tensor, x: torch.Tensor, delta_z: float, delta_x: float, 
     """
     if mode not in PAIR_MODES:
         raise RecipeError(f"pairing mode must be one of {', '.join(PAIR_MODES)}, got {mode!r}", key="data.mode")
-    dz = (z.unsqueeze(-2) - z.unsqueeze(-3)).square().sum(-1)  # exact squared distances (cdist rounds)
-    dx = (x.unsqueeze(-2) - x.unsqueeze(-3)).square().sum(-1)
+    dz, dx = squared_distances(z), squared_distances(x)
     apart = dz > delta_z if mode == "far" else dz < delta_z
     itself = torch.eye(z.shape[-2], dtype=torch.bool, device=z.device)
     return apart & (dx < delta_x) & ~itself
@@ -144,7 +148,7 @@ def synthesize(
         "kept_pairs": int(keep.sum()), "kept_fraction": float(keep.sum()) / max(candidates, 1),
         "rows": rows.batch_size[0], "delta_z": float(spec["delta_z"]), "delta_x": float(spec["delta_x"]),
         "w_s": float(spec["w_s"]), "feature": feature, "mode": mode,
-        "mean_pair_distance": float(torch.cdist(z_norm, z_norm).square()[keep].mean()) if keep.any() else 0.0,
+        "mean_pair_distance": float(squared_distances(z_norm)[keep].mean()) if keep.any() else 0.0,
     }
     if rows.batch_size[0] == 0:
         relation = "further apart than" if mode == "far" else "closer than"

@@ -40,7 +40,7 @@ from ccdp import keys
 from ccdp.diffusion import NoiseSchedule, build_sampler, build_schedule
 from ccdp.errors import CheckpointError
 from ccdp.experts import Expert, ExpertView, Normalizer, build_expert
-from ccdp.recipe import Recipe
+from ccdp.recipe import Recipe, data_sources
 from ccdp.regions import region_labels
 from ccdp.recovery import feature_normalizer, hole_ratio, synthesize
 from ccdp.tasks import task_info
@@ -49,6 +49,18 @@ CHECKPOINT_FORMAT = 1
 
 
 # ----------------------------------------------------------------- checkpoints
+def write_json(obj: dict, path: str | Path) -> Path:
+    """JSON to a temporary file in the same directory, then rename (as :func:`atomic_save`)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f, indent=2)
+        f.write("\n")
+    os.replace(tmp, path)
+    return path
+
+
 def atomic_save(obj, path: Path) -> None:
     """torch.save to a temporary file in the same directory, then rename: never a half-written file."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -84,11 +96,6 @@ def expert_seed(seed: int, name: str) -> int:
 def typed_experts(recipe: Recipe) -> dict[str, dict]:
     """The experts that own a network (views ``{from: net}`` excluded)."""
     return {n: s for n, s in recipe.experts.items() if "from" not in s}
-
-
-def data_sources(spec: dict) -> list[dict]:
-    data = spec.get("data") or {"source": "demos"}
-    return list(data) if isinstance(data, list) else [data]
 
 
 def build_networks(recipe: Recipe) -> dict[str, Expert]:
@@ -313,10 +320,8 @@ def load_normalizers(run: Path, recipe: Recipe) -> Normalizers:
 def save_region_frequencies(run: Path, regions: torch.Tensor) -> None:
     """``RUN/regions.json``: the share of the demonstration rows in each region (one-hot ``regions`` [M, R])."""
     counts = regions.sum(0)
-    payload = {"counts": counts.long().tolist(), "frequencies": (counts / counts.sum()).tolist()}
-    tmp = run / "regions.json.tmp"
-    tmp.write_text(json.dumps(payload, indent=2) + "\n")
-    tmp.replace(run / "regions.json")
+    write_json({"counts": counts.long().tolist(), "frequencies": (counts / counts.sum()).tolist()},
+               run / "regions.json")
 
 
 def train_run(recipe: Recipe, run: str | Path, demos: TensorDict, *, resume: bool = False,

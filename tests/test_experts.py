@@ -358,7 +358,9 @@ def test_residual_expert_is_its_frozen_base_plus_a_trained_correction(tmp_path):
     noisy, t = torch.randn(6, 1, 2), torch.randint(0, 100, (6,))
     failure = torch.randn(6, 2)
     torch.testing.assert_close(recovery.predict(noisy, t, {"failure": failure}), prior.predict(noisy, t, {}))
-    assert not any(k.startswith("prior") or "residual" in k for k in recovery.state_dict())
+    own = {k: v for k, v in recipe.experts["recovery"].items() if k != "residual"}
+    twin = build_expert(own, action_shape=(1, 2), condition_shapes={"failure": (2,)})
+    assert set(recovery.state_dict()) == set(twin.state_dict())  # the base's weights are not saved with it
     with torch.no_grad():
         recovery.net.out.bias.fill_(0.5)
     out = recovery.predict(noisy, t, {"failure": failure})

@@ -78,3 +78,38 @@ def test_seeded_scenarios_repeat():
     assert torch.equal(ta[keys.OBSERVATION], tb[keys.OBSERVATION])
     assert all((x["blocked"] == y["blocked"]).all() for x, y in zip(a.scenarios, b.scenarios))
     assert not torch.equal(ta[keys.OBSERVATION], tc[keys.OBSERVATION])
+
+
+def _exact_success(avoid: bool) -> float:
+    """Success within the budget for a sampler drawing goals with the demonstrated frequencies, over the
+    scenario distribution (all-blocked patterns redrawn): with replacement (DP) or never repeating a
+    failed goal (exact avoidance)."""
+    import itertools
+
+    import numpy as np
+
+    from ccdp.tasks.reach2d import BLOCK_PROBABILITIES, DEMO_FREQUENCIES, Reach2D
+
+    budget, total, mass = Reach2D.default_budget, 0.0, 0.0
+    for blocked in itertools.product([False, True], repeat=len(DEMO_FREQUENCIES)):
+        blocked = np.array(blocked)
+        if blocked.all():
+            continue
+        weight = np.prod(np.where(blocked, BLOCK_PROBABILITIES, 1 - BLOCK_PROBABILITIES))
+        if avoid:  # P(the first `budget` distinct draws are all blocked), without replacement
+            fail = 0.0  # fewer blocked goals than attempts: an open goal is always reached
+            for order in itertools.permutations(np.flatnonzero(blocked), budget):
+                p, left = 1.0, 1.0
+                for g in order:
+                    p, left = p * DEMO_FREQUENCIES[g] / left, left - DEMO_FREQUENCIES[g]
+                fail += p
+        else:
+            fail = DEMO_FREQUENCIES[blocked].sum() ** budget
+        total, mass = total + weight * (1 - fail), mass + weight
+    return total / mass
+
+
+def test_scenarios_discriminate_between_ignoring_and_avoiding_failures():
+    # the figures of the module docstring and the README: DP ≈ 0.55, exact avoidance ≈ 0.86
+    assert abs(_exact_success(avoid=False) - 0.55) < 0.01
+    assert abs(_exact_success(avoid=True) - 0.86) < 0.01

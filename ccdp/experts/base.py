@@ -341,19 +341,6 @@ class ExpertView(_ExpertLike):
     def base(self) -> Expert:
         return self.__dict__["_base_expert"]
 
-    @property
-    def residual_base(self) -> "ExpertCore | None":
-        """The frozen core this one corrects (``residual:`` in a recipe), or None."""
-        return self.__dict__.get("_residual_base")
-
-    def set_residual_base(self, base: "ExpertCore") -> None:
-        """ε = ε_base + net(...): ``base`` is held by reference, not as a submodule, so it is neither
-        trained nor saved with this expert; its conditions must be among this expert's."""
-        missing = [c for c in base.conditions if c not in self.conditions]
-        if missing:
-            raise ValueError(f"a residual base needs conditions {missing} this expert lacks")
-        self.__dict__["_residual_base"] = base
-
     def predict(
         self,
         noisy_action: torch.Tensor,
