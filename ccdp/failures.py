@@ -19,6 +19,12 @@ env reported). Three are built in, as in the paper:
 - ``primitive``: the one-hot primitive label the env reports;
 
 plus ``region``, the one-hot region that DP*'s selector chose (DP* only).
+
+What is recorded is a per-task rule (``TaskEnv.memory_records``): ``failure``
+records failed attempts (the paper's recovery), ``subgoal`` records the
+attempts that reached a sub-goal (bartender: a filled cup is something to
+avoid afterwards). The memory lives for the whole episode, across its
+sub-goals.
 """
 
 from __future__ import annotations
@@ -88,10 +94,16 @@ class FailureMemory(Transform):
         feature: the name of a registered key feature.
         feature_dim: d_z, its flat size.
         max_failures: N_max; past it the oldest failure is dropped.
+        records: ``"failure"`` (failed attempts) or ``"subgoal"`` (attempts that reached a sub-goal).
     """
 
-    def __init__(self, feature: str, feature_dim: int, max_failures: int = 32):
+    RECORDS = {"failure": keys.FAILURE, "subgoal": keys.SUBGOAL_REACHED}
+
+    def __init__(self, feature: str, feature_dim: int, max_failures: int = 32, records: str = "failure"):
         super().__init__(in_keys=[], out_keys=[keys.FAILURE_FEATURES, keys.FAILURE_MASK])
+        if records not in self.RECORDS:
+            raise ValueError(f"records must be one of {sorted(self.RECORDS)}, got {records!r}")
+        self.records = records
         self.feature = feature
         self.feature_fn = key_feature(feature)
         self.feature_dim = int(feature_dim)
@@ -124,7 +136,7 @@ class FailureMemory(Transform):
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         batch = next_tensordict.batch_size[0]
         self._ensure(batch)
-        failed = next_tensordict[keys.FAILURE].reshape(batch).bool()
+        failed = next_tensordict[self.RECORDS[self.records]].reshape(batch).bool()
         diverged = tensordict.get(keys.DIVERGED, None)
         if diverged is not None:
             failed = failed & ~diverged.reshape(batch).bool()

@@ -8,6 +8,7 @@ memory and the tasks agree without scattering string literals.
 NOISY_ACTION = "noisy_action"  # a^k: the noisy action chunk [B, L, D] (normalized space)
 TIMESTEP = "timestep"  # k: training timestep [B] (long), in [0, T-1]
 EPS = "eps"  # ε: predicted noise [B, L, D]
+EPS_MIX_SQNORM = "eps_mix_sqnorm"  # Σ_i γ_i ‖ε_i‖² of ε̂ = Σ_i γ_i ε_i, summed over the action dims [B]
 
 # Environment / policy
 ACTION = "action"  # executed chunk [B, p, D] (env units)
@@ -18,10 +19,15 @@ REGION = "region"  # DP* region / mode label one-hot [B, R]
 FAILURE = "failure"  # bool [B, 1]: the attempt that just ended failed
 SUCCESS = "success"  # bool [B, 1]: the task is solved
 ATTEMPT = "attempt"  # long [B, 1]: attempts made so far in this episode
+EPISODE = "episode"  # long [B, 1]: the episode id of the scene's scenario (its index in its split's stream)
+SUBGOALS = "subgoals"  # long [B, 1]: sub-goals reached so far in this episode (multi-goal tasks)
 FINAL_STATE = "final_state"  # the state an attempt reached [B, d_f] (key feature source)
 PRIMITIVE = "primitive"  # one-hot primitive label of the executed attempt [B, P]
 IMPLICIT_OK = "implicit_ok"  # bool [B, 1]: this attempt respected the implicit objective
-DIVERGED = "diverged"  # bool [B, 1]: the sampler produced a non-finite / clipped-out sample
+IMPLICIT_COUNTS = "implicit_counts"  # bool [B, 1]: this step's implicit_ok counts (an attempt the objective judges)
+SUBGOAL_REACHED = "subgoal_reached"  # bool [B, 1]: this chunk completed one sub-goal (multi-goal tasks)
+DIVERGED = "diverged"  # bool [B, 1]: the sampler met a non-finite ε or x̂0 in some step of this chunk
+CLIPPED_STEPS = "clipped_steps"  # long [B, 1]: denoising steps of this chunk where the x̂0 clamp changed x̂0
 
 # Failure memory
 FAILURES = "failures"
@@ -36,4 +42,5 @@ CONDITION_KEYS = {
     "region": REGION,
     "failure": FAILURE_CONDITION,
 }
+SCENARIO = "scenario"  # nested: an episode's hidden parameters (demonstrations; results JSON "scenarios")
 MODE = "mode"  # long [B]: the demonstrator's mode label (goal, mechanism, primitive)

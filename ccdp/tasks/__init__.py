@@ -4,7 +4,9 @@ from ccdp.tasks.base import Demonstration, Outcome, TaskEnv
 from ccdp.tasks.demonstrator import ScriptedDemonstrator
 from ccdp.tasks.registry import TaskInfo, make_env, register_task, registered_tasks, task_class, task_info
 
-from ccdp.tasks import button_pressing, door_opening, reach2d  # noqa: F401,E402  (registers the built-in tasks)
+# registers the built-in tasks
+from ccdp.tasks import (bartender, button_pressing, door_opening, object_manipulation,  # noqa: F401,E402
+                        object_packing, reach2d)
 
 __all__ = [
     "Demonstration", "Outcome", "TaskEnv", "ScriptedDemonstrator", "TaskInfo",

@@ -20,11 +20,23 @@ Subclasses implement the per-scene hooks below (``sample_scenario``,
 ``apply_scenario``, ``observe``, ``execute``, ``outcome``, ``demonstrate``);
 the base class owns specs, seeding, partial resets, attempt counting and the
 history buffer h_t^H = [a_{t-H:t-1}, x_{t-H:t-1}].
+
+Scenario streams. The hidden scenario of episode *e* is a pure function of
+(task, split, seed, e): at each reset, scene ``i`` starts the next episode of
+its own sequence (``first_episode + i``, then ``+ B`` at every later reset)
+and draws it from its own generator ``self.rngs[i]``, seeded from
+``scenario_seed(task, split, seed, e)``. The scripted demonstrator's own
+randomness (jitter) draws from the same per-scene generator, so demonstrations
+and evaluation do not depend on the batch size. The splits ``demo``, ``val`` and
+``test`` are separate streams. Every reset records the scenario it drew in
+``scenario_log[e]``; observations carry the episode id under ``keys.EPISODE``
+so a policy can seed per-episode noise.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import zlib
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -39,6 +51,14 @@ from ccdp import keys
 import mujoco  # noqa: E402  (ccdp/__init__.py sets MUJOCO_GL=egl before any mujoco import)
 
 ASSETS = Path(__file__).parent / "assets"
+SPLITS = ("demo", "val", "test")
+
+
+def scenario_seed(task: str, split: str, seed: int, episode: int) -> np.random.SeedSequence:
+    """The seed of episode ``episode``'s hidden scenario: a pure function of (task, split, seed, episode)."""
+    if split not in SPLITS:
+        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+    return np.random.SeedSequence([zlib.crc32(task.encode()), SPLITS.index(split), int(seed), int(episode)])
 
 
 @dataclasses.dataclass
@@ -48,12 +68,14 @@ class Outcome:
     success: bool  # the task is solved
     attempt_over: bool  # this chunk ended an attempt (success or failure)
     final_state: np.ndarray  # the state the attempt reached [d_f]
-    implicit_ok: bool = True  # the attempt respected the implicit objective
+    implicit_ok: bool | None = True  # the attempt respected the implicit objective (None: does not count)
     primitive: int | None = None  # the primitive label executed (tasks that have one)
+    subgoal_reached: bool = False  # this chunk completed one sub-goal (multi-goal tasks)
 
     @property
     def failure(self) -> bool:
-        return self.attempt_over and not self.success
+        """The attempt ended without solving the task or reaching a sub-goal."""
+        return self.attempt_over and not self.success and not self.subgoal_reached
 
 
 @dataclasses.dataclass
@@ -72,7 +94,13 @@ class TaskEnv(EnvBase):
         final_state_dim, action_low / action_high (per action dimension),
         default_history / default_predict / default_execute (H, L, p),
         default_budget (attempts per episode), num_modes (demonstrator mode
-        labels, 0 if none), num_primitives (0 if none), has_implicit_objective.
+        labels, 0 if none), num_primitives (0 if none), has_implicit_objective,
+        implicit_scope ("attempt": the rate is over the attempts that count;
+        "episode": an episode counts as respecting the objective when every
+        counting attempt of it did), num_subgoals (1 for a single-goal task),
+        memory_records ("failure": the failure memory records failed
+        attempts; "subgoal": it records the attempts that reached a sub-goal,
+        e.g. a filled cup to avoid afterwards).
     """
 
     name: ClassVar[str] = ""
@@ -89,6 +117,9 @@ class TaskEnv(EnvBase):
     num_modes: ClassVar[int] = 0
     num_primitives: ClassVar[int] = 0
     has_implicit_objective: ClassVar[bool] = False
+    implicit_scope: ClassVar[str] = "attempt"
+    num_subgoals: ClassVar[int] = 1
+    memory_records: ClassVar[str] = "failure"
     demo_args: ClassVar[dict] = {}  # task_args under which the demonstrator records
     substeps: ClassVar[int] = 100  # physics steps per waypoint of the default controller
 
@@ -97,6 +128,8 @@ class TaskEnv(EnvBase):
         batch_size: int = 1,
         seed: int = 0,
         *,
+        split: str = "test",
+        first_episode: int = 0,
         history: int | None = None,
         predict: int | None = None,
         execute: int | None = None,
@@ -113,12 +146,19 @@ class TaskEnv(EnvBase):
             raise ValueError(f"need 1 <= execute ({self.execute_len}) <= predict ({self.predict_len})")
         self.task_args = task_args
         self.configure(**task_args)
+        scenario_seed(self.name, split, 0, 0)  # validates the split
+        self.split = split
+        self.first_episode = int(first_episode)
 
         base_model = mujoco.MjModel.from_xml_path(str(ASSETS / self.asset))
         self.models = [_copy_model(base_model) for _ in range(batch_size)]
         self.datas = [mujoco.MjData(m) for m in self.models]
         self.scenarios: list[Any] = [None] * batch_size
+        self.scenario_log: dict[int, Any] = {}
+        self.episodes = np.zeros(batch_size, dtype=np.int64)  # the episode each scene is in
+        self.rngs: list[np.random.Generator] = [np.random.default_rng(0)] * batch_size
         self._attempts = np.zeros(batch_size, dtype=np.int64)
+        self._subgoals = np.zeros(batch_size, dtype=np.int64)
         self._hist_actions = np.zeros((batch_size, self.history_len, self.action_dim))
         self._hist_states = np.zeros((batch_size, self.history_len, self.obs_dim))
         self._make_specs()
@@ -160,7 +200,8 @@ class TaskEnv(EnvBase):
         raise NotImplementedError
 
     def begin_attempt(self, i: int) -> None:
-        """Return the robot of scene ``i`` to its rest pose after a failed attempt."""
+        """Return the robot of scene ``i`` to its rest pose after an attempt that ended without solving the task
+        (a failure, or a reached sub-goal of a multi-goal task), before the next attempt."""
 
     def rest_action(self, i: int) -> np.ndarray:
         """The action that holds scene ``i``'s robot where it is (fills the history at reset)."""
@@ -204,7 +245,11 @@ class TaskEnv(EnvBase):
             keys.SUCCESS: flag(),
             keys.FAILURE: flag(),
             keys.IMPLICIT_OK: flag(),
+            keys.IMPLICIT_COUNTS: flag(),
+            keys.SUBGOAL_REACHED: flag(),
+            keys.SUBGOALS: Unbounded(shape=(*B, 1), dtype=torch.long),
             keys.ATTEMPT: Unbounded(shape=(*B, 1), dtype=torch.long),
+            keys.EPISODE: Unbounded(shape=(*B, 1), dtype=torch.long),
             keys.FINAL_STATE: Unbounded(shape=(*B, self.final_state_dim)),
         }
         if self.history_len:
@@ -221,7 +266,14 @@ class TaskEnv(EnvBase):
 
     # ---------------------------------------------------------- torchrl API
     def _set_seed(self, seed: int | None) -> None:
-        self.rng = np.random.default_rng(seed)
+        """Restart every scene's episode sequence under ``seed`` (the next reset starts episode first_episode + i)."""
+        self.seed = 0 if seed is None else int(seed)
+        B = self.batch_size[0]
+        self._next_episode = self.first_episode + np.arange(B, dtype=np.int64)
+
+    def scenario_record(self, scenario: Any) -> dict[str, np.ndarray]:
+        """The hidden parameters of a scenario as flat float arrays (results JSON, the demos' ``scenario``)."""
+        return {k: np.atleast_1d(np.asarray(v, dtype=np.float64)).reshape(-1) for k, v in sorted(scenario.items())}
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         B = self.batch_size[0]
@@ -229,16 +281,23 @@ class TaskEnv(EnvBase):
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict["_reset"].reshape(B).cpu().numpy().astype(bool)
         for i in np.flatnonzero(mask):
-            self.scenarios[i] = self.sample_scenario(self.rng)
+            episode = int(self._next_episode[i])
+            self._next_episode[i] += B
+            self.episodes[i] = episode
+            self.rngs[i] = np.random.default_rng(scenario_seed(self.name, self.split, self.seed, episode))
+            self.scenarios[i] = self.sample_scenario(self.rngs[i])
+            self.scenario_log[episode] = self.scenarios[i]
             mujoco.mj_resetData(self.models[i], self.datas[i])
             self.apply_scenario(i, self.scenarios[i])
             mujoco.mj_forward(self.models[i], self.datas[i])
             self._attempts[i] = 0
+            self._subgoals[i] = 0
             self._hist_actions[i] = self.rest_action(i)
             self._hist_states[i] = self.observe(i)
         zeros = torch.zeros(B, 1, dtype=torch.bool)
         out = self._observation_td(final_states=np.stack([self._final_state_at_rest(i) for i in range(B)]))
         out.update({keys.SUCCESS: zeros, keys.FAILURE: zeros.clone(), keys.IMPLICIT_OK: ~zeros,
+                    keys.IMPLICIT_COUNTS: zeros.clone(), keys.SUBGOAL_REACHED: zeros.clone(),
                     "done": zeros.clone(), "terminated": zeros.clone(), "truncated": zeros.clone()})
         if self.num_primitives:
             out[keys.PRIMITIVE] = torch.zeros(B, self.num_primitives)
@@ -251,20 +310,25 @@ class TaskEnv(EnvBase):
         success = np.zeros(B, dtype=bool)
         failure = np.zeros(B, dtype=bool)
         implicit = np.ones(B, dtype=bool)
+        counts = np.zeros(B, dtype=bool)
+        subgoal = np.zeros(B, dtype=bool)
         final = np.zeros((B, self.final_state_dim))
         primitive = np.zeros((B, max(self.num_primitives, 1)))
         for i in range(B):
             states = self.execute(i, actions[i])
             self._push_history(i, actions[i], states)
             result = self.outcome(i)
-            success[i], failure[i], implicit[i] = result.success, result.failure, result.implicit_ok
+            success[i], failure[i], subgoal[i] = result.success, result.failure, result.subgoal_reached
+            counts[i] = result.attempt_over and result.implicit_ok is not None
+            implicit[i] = bool(result.implicit_ok) if counts[i] else True
+            self._subgoals[i] += int(result.subgoal_reached)
             final[i] = result.final_state
             if result.primitive is not None:
                 primitive[i, result.primitive] = 1.0
             if result.attempt_over:
                 self._attempts[i] += 1
-            if result.failure and self._attempts[i] < self.max_attempts:
-                self.begin_attempt(i)
+            if result.attempt_over and not result.success and self._attempts[i] < self.max_attempts:
+                self.begin_attempt(i)  # after a failure or a reached sub-goal, the next attempt starts at rest
         truncated = ~success & (self._attempts >= self.max_attempts)
         col = lambda a: torch.as_tensor(a, dtype=torch.bool).reshape(B, 1)  # noqa: E731
         out = self._observation_td(final_states=final)
@@ -272,6 +336,8 @@ class TaskEnv(EnvBase):
             keys.SUCCESS: col(success),
             keys.FAILURE: col(failure),
             keys.IMPLICIT_OK: col(implicit),
+            keys.IMPLICIT_COUNTS: col(counts),
+            keys.SUBGOAL_REACHED: col(subgoal),
             "reward": torch.as_tensor(success, dtype=torch.float32).reshape(B, 1),
             "terminated": col(success),
             "truncated": col(truncated),
@@ -302,6 +368,8 @@ class TaskEnv(EnvBase):
         out = TensorDict({
             keys.OBSERVATION: f32(np.stack([self.observe(i) for i in range(B)])),
             keys.ATTEMPT: torch.as_tensor(self._attempts.copy(), dtype=torch.long).reshape(B, 1),
+            keys.EPISODE: torch.as_tensor(self.episodes.copy(), dtype=torch.long).reshape(B, 1),
+            keys.SUBGOALS: torch.as_tensor(self._subgoals.copy(), dtype=torch.long).reshape(B, 1),
             keys.FINAL_STATE: f32(final_states),
         }, batch_size=self.batch_size)
         if self.history_len:

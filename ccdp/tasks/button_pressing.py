@@ -183,8 +183,8 @@ class ButtonPressing(TaskEnv):
     # ------------------------------------------------------------ demos
     def demonstrate(self, i: int, predict: int) -> Demonstration:
         """Press the button centre plus a jitter uniform in a disc of radius DEMO_JITTER (mode 0)."""
-        radius = DEMO_JITTER * np.sqrt(self.rng.random())
-        angle = self.rng.uniform(0.0, 2.0 * np.pi)
+        radius = DEMO_JITTER * np.sqrt(self.rngs[i].random())
+        angle = self.rngs[i].uniform(0.0, 2.0 * np.pi)
         target = self.scenarios[i]["button"] + radius * np.array([np.cos(angle), np.sin(angle)])
         target = np.clip(target, AREA_LOW, AREA_HIGH)
         return Demonstration(chunk=np.repeat(target[None], predict, axis=0), mode=0)

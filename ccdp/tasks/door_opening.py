@@ -194,8 +194,8 @@ class DoorOpening(TaskEnv):
         """Straight to 0.22 m ± 10 % along the true mechanism's opening direction, with a small lateral drift."""
         mechanism = self.scenarios[i]["mechanism"]
         direction = OPEN_DIRECTIONS[mechanism]
-        travel = DEMO_TRAVEL * self.rng.uniform(1.0 - DEMO_SPREAD, 1.0 + DEMO_SPREAD)
-        drift = self.rng.uniform(-DEMO_DRIFT, DEMO_DRIFT, size=3)
+        travel = DEMO_TRAVEL * self.rngs[i].uniform(1.0 - DEMO_SPREAD, 1.0 + DEMO_SPREAD)
+        drift = self.rngs[i].uniform(-DEMO_DRIFT, DEMO_DRIFT, size=3)
         drift -= direction * (drift @ direction)  # lateral only
         progress = np.arange(1, predict + 1)[:, None] / predict
         return Demonstration(chunk=progress * (travel * direction + drift), mode=mechanism)

@@ -85,6 +85,6 @@ class Reach2D(TaskEnv):
         """Drive to an open goal chosen with the demonstrator's frequencies (a small jitter on the target)."""
         open_goals = ~self.scenarios[i]["blocked"]
         p = DEMO_FREQUENCIES * open_goals
-        goal = int(self.rng.choice(len(GOALS), p=p / p.sum()))
-        target = GOALS[goal] + self.rng.uniform(-0.03, 0.03, size=2)
+        goal = int(self.rngs[i].choice(len(GOALS), p=p / p.sum()))
+        target = GOALS[goal] + self.rngs[i].uniform(-0.03, 0.03, size=2)
         return Demonstration(chunk=np.repeat(target[None], predict, axis=0), mode=goal)
