@@ -115,7 +115,7 @@ def hand_x0(row):
 @pytest.mark.parametrize("variance", ["beta_tilde", "beta"])
 def test_ddpm_step_matches_ho_et_al(variance):
     sampler = DDPMSampler(NoiseSchedule.cosine(T_SMALL), variance=variance, clip_x0=None)
-    out = sampler.step(EPS, long(T_NOW), long(T_PREV), X_T, noise=NOISE)
+    out = sampler.step(EPS, long(T_NOW), long(T_PREV), X_T, noise=NOISE).prev_sample
     for row, (t, t_prev) in enumerate(zip(T_NOW, T_PREV)):
         a_t, a_prev = abar(t), abar(t_prev)
         alpha = a_t / a_prev
@@ -135,7 +135,7 @@ def test_ddpm_step_matches_ho_et_al(variance):
 @pytest.mark.parametrize("eta", [0.0, 0.5])
 def test_ddim_step_matches_song_et_al_eq12(eta):
     sampler = DDIMSampler(NoiseSchedule.cosine(T_SMALL), steps=T_SMALL, eta=eta, clip_x0=None)
-    out = sampler.step(EPS, long(T_NOW), long(T_PREV), X_T, noise=NOISE)
+    out = sampler.step(EPS, long(T_NOW), long(T_PREV), X_T, noise=NOISE).prev_sample
     for row, (t, t_prev) in enumerate(zip(T_NOW, T_PREV)):
         a_t, a_prev = abar(t), abar(t_prev)
         sigma = eta * math.sqrt((1 - a_prev) / (1 - a_t)) * math.sqrt(1 - a_t / a_prev)
@@ -146,8 +146,8 @@ def test_ddim_step_matches_song_et_al_eq12(eta):
 def test_ddim_eta0_ignores_noise():
     sampler = DDIMSampler(NoiseSchedule.cosine(T_SMALL), steps=T_SMALL, eta=0.0)
     args = (EPS, long(T_NOW), long(T_PREV), X_T)
-    assert torch.equal(sampler.step(*args, noise=NOISE), sampler.step(*args))
-    assert torch.equal(sampler.step(*args, noise=100 * NOISE), sampler.step(*args))
+    assert torch.equal(sampler.step(*args, noise=NOISE).prev_sample, sampler.step(*args).prev_sample)
+    assert torch.equal(sampler.step(*args, noise=100 * NOISE).prev_sample, sampler.step(*args).prev_sample)
 
 
 def test_clipped_x0_recomputes_eps_for_ddim_direction():
@@ -159,7 +159,7 @@ def test_clipped_x0_recomputes_eps_for_ddim_direction():
     assert x0[0, 0, 0].item() == 0.5  # the clip is active on the first entry
     eps_clipped = (x_t - math.sqrt(a_t) * x0) / math.sqrt(1 - a_t)
     expected = math.sqrt(a_prev) * x0 + math.sqrt(1 - a_prev) * eps_clipped
-    assert torch.allclose(sampler.step(eps, t, t_prev, x_t), expected, atol=1e-6)
+    assert torch.allclose(sampler.step(eps, t, t_prev, x_t).prev_sample, expected, atol=1e-6)
 
 
 # --- the sampling loop ---------------------------------------------------------------------------

@@ -1,8 +1,8 @@
-"""Generic diffusion machinery: noise schedules and DDPM / DDIM samplers.
+"""Generic diffusion machinery: noise schedules, DDPM / DDIM samplers and their correctors (SMC, Langevin).
 
 Knows nothing of experts; imports nothing of ccdp above ``keys`` and ``errors``.
 ``build_schedule`` and ``build_sampler`` turn a recipe's ``diffusion`` and
-``sampler`` sections into objects, raising :class:`ccdp.errors.RecipeError` with
+``sampler`` sections (with ``sampler.corrector``, :func:`build_corrector`) into objects, raising :class:`ccdp.errors.RecipeError` with
 the key path of any problem.
 """
 
@@ -12,11 +12,13 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from ccdp.diffusion.samplers import DDIMSampler, DDPMSampler, Sampler
+from ccdp.diffusion.correctors import Corrector, LangevinCorrector, SMCCorrector
+from ccdp.diffusion.samplers import DDIMSampler, DDPMSampler, Sampler, StepOutput, draw_normal
 from ccdp.diffusion.schedule import NoiseSchedule
 from ccdp.errors import RecipeError
 
-__all__ = ["NoiseSchedule", "Sampler", "DDPMSampler", "DDIMSampler", "build_schedule", "build_sampler"]
+__all__ = ["NoiseSchedule", "Sampler", "StepOutput", "DDPMSampler", "DDIMSampler", "draw_normal", "Corrector",
+           "SMCCorrector", "LangevinCorrector", "build_schedule", "build_sampler", "build_corrector"]
 
 # name -> (constructor, {option: default}) ; options are passed on by keyword.
 SCHEDULES = {
@@ -26,6 +28,10 @@ SCHEDULES = {
 SAMPLERS = {
     "ddpm": (DDPMSampler, {"variance": "beta_tilde", "clip_x0": 1.0}),
     "ddim": (DDIMSampler, {"steps": 10, "eta": 0.0, "clip_x0": 1.0}),
+}
+CORRECTORS = {
+    "smc": (SMCCorrector, {"particles": 8, "ess_threshold": 0.5}),
+    "langevin": (LangevinCorrector, {"steps": 1, "c": 0.1}),
 }
 
 
@@ -80,13 +86,33 @@ def build_schedule(spec: Mapping) -> NoiseSchedule:
     return constructor(steps, **options)
 
 
+def build_corrector(spec: Mapping | None, section: str = "sampler.corrector") -> Corrector | None:
+    """``{type: smc, particles: 8, ess_threshold: 0.5}`` or ``{type: langevin, steps: 1, c: 0.1}`` -> Corrector.
+
+    ``None`` (or a missing section) is no corrector. Errors name the key under `section`.
+    """
+    if spec is None:
+        return None
+    if isinstance(spec, Mapping) and "type" not in spec:
+        raise RecipeError(f"needs a type (known: {', '.join(CORRECTORS)})", key=f"{section}.type")
+    constructor, options = _options(spec, "type", "", CORRECTORS, section, fixed=())
+    if constructor is SMCCorrector:
+        _number(options["particles"], f"{section}.particles", integer=True, low=1)
+        _number(options["ess_threshold"], f"{section}.ess_threshold", low=0, high=1)
+    else:
+        _number(options["steps"], f"{section}.steps", integer=True, low=1)
+        _number(options["c"], f"{section}.c", low=0, open_low=True)
+    return constructor(**options)
+
+
 def build_sampler(spec: Mapping, schedule: NoiseSchedule) -> Sampler:
     """``{type: ddpm, variance: beta_tilde | beta}`` or ``{type: ddim, steps: 10, eta: 0.0}`` -> Sampler.
 
-    ``type`` defaults to ddpm; both take ``clip_x0`` (default 1.0; null or false disables).
-    Errors name the key under ``sampler.``.
+    ``type`` defaults to ddpm; both take ``clip_x0`` (default 1.0; null or false disables)
+    and ``corrector`` (see :func:`build_corrector`; SMC needs a stochastic step, so DDIM
+    with eta = 0 refuses it). Errors name the key under ``sampler.``.
     """
-    constructor, options = _options(spec, "type", "ddpm", SAMPLERS, "sampler", fixed=())
+    constructor, options = _options(spec, "type", "ddpm", SAMPLERS, "sampler", fixed=("corrector",))
     options["clip_x0"] = _clip(options["clip_x0"], "sampler.clip_x0")
     if "variance" in options and options["variance"] not in DDPMSampler.variances:
         raise RecipeError(f"unknown variance {options['variance']!r} (known: {', '.join(DDPMSampler.variances)})",
@@ -95,4 +121,9 @@ def build_sampler(spec: Mapping, schedule: NoiseSchedule) -> Sampler:
         _number(options["steps"], "sampler.steps", integer=True, low=1, high=schedule.num_steps)
     if "eta" in options:
         _number(options["eta"], "sampler.eta", low=0)
-    return constructor(schedule, **options)
+    corrector = build_corrector(spec.get("corrector"))
+    if corrector is not None and corrector.needs_stochastic_step() and options.get("eta", 1.0) == 0:
+        raise RecipeError(f"{spec['corrector']['type']} needs a stochastic step: DDIM with eta = 0 is "
+                          "deterministic, so resampled particles would stay copies; use eta > 0 or ddpm",
+                          key="sampler.corrector")
+    return constructor(schedule, **options, corrector=corrector)

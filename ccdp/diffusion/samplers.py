@@ -9,16 +9,24 @@ Every step first forms the predicted clean sample
 x̂0 = (x_t - sqrt(1 - ᾱ_t) ε) / sqrt(ᾱ_t), then guards it:
 
 * non-finite entries of ε or x̂0 are replaced (x̂0 := 0), so a sample never
-  turns NaN, and the sample is flagged in ``last_nonfinite``;
+  turns NaN, and the sample is flagged (``StepOutput.nonfinite``; over a whole
+  :meth:`Sampler.sample`, ``last_nonfinite``);
 * with ``clip_x0`` set, x̂0 is clamped to [-clip_x0, clip_x0] (actions are
-  normalized to [-1, 1]);
+  normalized to [-1, 1]); a step where the clamp changed x̂0 is flagged
+  (``StepOutput.clipped``; counted per sample in ``last_clipped_steps``);
 * wherever x̂0 changed, ε is recomputed from it, ε = (x_t - sqrt(ᾱ_t) x̂0) / sqrt(1 - ᾱ_t),
   as diffusers does, so DDIM's direction term agrees with the clipped x̂0.
+
+A sampler may carry a corrector (:mod:`ccdp.diffusion.correctors`: SMC particles with
+Feynman–Kac weights, or Langevin steps), which hooks into the same loop through
+``corrector.start`` / ``run.after_step`` / ``run.select``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import torch
 from tensordict import TensorDictBase
@@ -26,6 +34,9 @@ from torch import nn
 
 from ccdp import keys
 from ccdp.diffusion.schedule import NoiseSchedule, _per_sample
+
+if TYPE_CHECKING:
+    from ccdp.diffusion.correctors import Corrector
 
 
 def _coefficient(value: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
@@ -37,17 +48,45 @@ def _standard_normal(like: torch.Tensor, generator: torch.Generator | None) -> t
     return torch.randn(like.shape, generator=generator, dtype=like.dtype, device=like.device)
 
 
+Generators = torch.Generator | Sequence[torch.Generator] | None
+
+
+def draw_normal(shape: Sequence[int], generator: Generators, *, dtype=torch.float32,
+                device=None) -> torch.Tensor:
+    """N(0, I) of ``shape``; with a sequence of generators, row ``b`` (the first dimension) comes from ``generator[b]``.
+
+    Per-row generators make a row's noise independent of the batch it is sampled in: the
+    same scene gets the same draws whether it is evaluated alone or among 100 others.
+    """
+    if generator is None or isinstance(generator, torch.Generator):
+        return torch.randn(tuple(shape), generator=generator, dtype=dtype, device=device)
+    if len(generator) != shape[0]:
+        raise ValueError(f"{len(generator)} generators for a batch of {shape[0]}")
+    rows = [torch.randn(tuple(shape[1:]), generator=g, dtype=dtype, device=g.device) for g in generator]
+    return torch.stack(rows).to(device)
+
+
+@dataclasses.dataclass
+class StepOutput:
+    """What one reverse step produced (as diffusers' scheduler outputs)."""
+
+    prev_sample: torch.Tensor  # x_{t_prev} [*batch, *action_shape]
+    pred_x0: torch.Tensor  # the guarded x̂0 the step used
+    nonfinite: torch.Tensor  # bool [*batch]: ε or x̂0 had non-finite entries (replaced)
+    clipped: torch.Tensor  # bool [*batch]: the x̂0 clamp changed the prediction
+
+
 class Sampler(nn.Module):
     """Base class: the generic reverse-diffusion loop over a :class:`NoiseSchedule`.
 
-    Attributes:
-        step_nonfinite: bool [*batch], set by every :meth:`step`: the sample met a
-            non-finite ε or x̂0 in that step.
-        last_nonfinite: bool [*batch], set by :meth:`sample`: the sample met a
-            non-finite ε or x̂0 in any step of the last call (a diverged sample).
+    Attributes (set by :meth:`sample`, for the last call):
+        last_nonfinite: bool [*batch]: the sample met a non-finite ε or x̂0 in
+            some step (a diverged sample).
+        last_clipped_steps: long [*batch]: in how many steps the x̂0 clamp
+            changed the prediction.
     """
 
-    def __init__(self, schedule: NoiseSchedule, clip_x0: float | None = 1.0):
+    def __init__(self, schedule: NoiseSchedule, clip_x0: float | None = 1.0, corrector: "Corrector | None" = None):
         super().__init__()
         if clip_x0 is False:
             clip_x0 = None
@@ -55,54 +94,113 @@ class Sampler(nn.Module):
             raise ValueError(f"clip_x0 must be positive or None, got {clip_x0}")
         self.schedule = schedule
         self.clip_x0 = None if clip_x0 is None else float(clip_x0)
-        self.step_nonfinite: torch.Tensor | None = None
         self.last_nonfinite: torch.Tensor | None = None
+        self.last_clipped_steps: torch.Tensor | None = None
+        self.corrector = None
+        if corrector is not None:
+            self.set_corrector(corrector)
+
+    def set_corrector(self, corrector: "Corrector | None") -> None:
+        """Attach (or, with None, detach) a corrector; SMC is refused on a deterministic step (ValueError)."""
+        if corrector is not None and corrector.needs_stochastic_step() and not self.stochastic():
+            raise ValueError(f"{corrector!r} needs a stochastic step (its resampled copies would never separate); "
+                             f"{type(self).__name__} with eta = 0 is deterministic")
+        self.corrector = corrector
+
+    def stochastic(self) -> bool:
+        """Whether a step adds noise (SMC needs it)."""
+        return True
 
     def timesteps(self) -> torch.Tensor:
         """The training timesteps visited, in descending order (long [num_sampling_steps])."""
         raise NotImplementedError
 
     def step(self, eps: torch.Tensor, t: torch.Tensor, t_prev: torch.Tensor, x_t: torch.Tensor,
-             noise: torch.Tensor | None = None, generator: torch.Generator | None = None) -> torch.Tensor:
+             noise: torch.Tensor | None = None, generator: torch.Generator | None = None) -> StepOutput:
         """One reverse update x_t -> x_{t_prev}; `t`, `t_prev` are long [*batch], t_prev < 0 is the last step."""
         raise NotImplementedError
 
-    def denoise(self, eps: torch.Tensor, t: torch.Tensor, x_t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The guarded prediction (x̂0, ε) described in the module docstring; sets ``step_nonfinite``."""
+    def denoise(self, eps: torch.Tensor, t: torch.Tensor, x_t: torch.Tensor):
+        """The guarded prediction described in the module docstring -> (x̂0, ε, nonfinite [*batch], clipped [*batch])."""
         x0 = self.schedule.predict_x0(x_t, eps, t)
         bad = ~(torch.isfinite(eps) & torch.isfinite(x0))
         x0 = torch.where(bad, torch.zeros_like(x0), x0)
+        batch = torch.as_tensor(t).shape
+        clipped = torch.zeros(batch, dtype=torch.bool, device=x_t.device)
         if self.clip_x0 is not None:
-            x0 = x0.clamp(-self.clip_x0, self.clip_x0)
+            clamped = x0.clamp(-self.clip_x0, self.clip_x0)
+            clipped = (clamped != x0).reshape(*batch, -1).any(-1)
+            x0 = clamped
             eps = self.schedule.predict_eps(x_t, x0, t)
         else:
             eps = torch.where(bad, self.schedule.predict_eps(x_t, x0, t), eps)
-        self.step_nonfinite = bad.reshape(*torch.as_tensor(t).shape, -1).any(-1)
-        return x0, eps
+        return x0, eps, bad.reshape(*batch, -1).any(-1), clipped
 
     @torch.no_grad()
     def sample(self, eps_module: Callable[[TensorDictBase], TensorDictBase], td: TensorDictBase,
-               action_shape: Sequence[int], generator: torch.Generator | None = None) -> torch.Tensor:
+               action_shape: Sequence[int], generator: Generators = None) -> torch.Tensor:
         """Draw a^0 [*td.batch_size, *action_shape], starting from a^T ~ N(0, I) drawn with `generator`.
 
         At each step, writes ``keys.NOISY_ACTION`` (x_t) and ``keys.TIMESTEP`` (t, long
         [*batch]) into `td`, calls ``eps_module(td)`` and reads ``keys.EPS`` from the
         TensorDict it returns. Runs under ``torch.no_grad``: no autograd graph is kept.
+
+        `generator` is one ``torch.Generator`` for the whole batch, or (for a 1-D batch) a
+        sequence of one generator per row; then every row's a^T and step noise come from
+        its own generator, all drawn up front, so a row's sample does not depend on the batch.
+
+        With a :attr:`corrector` (:mod:`ccdp.diffusion.correctors`), the same loop runs over
+        ``corrector.start(...).td``: for K particles, `td` repeated to [B·K] rows (each
+        scene's K rows contiguous; `td` itself is then not written), with scene b's
+        generator drawing all noise of its K particles; after every step
+        ``run.after_step`` may move the rows (Langevin) or reweight and resample them
+        (SMC; the flags follow the ancestors), and ``run.select()`` picks each scene's
+        returned row, whose flags ``last_nonfinite`` / ``last_clipped_steps`` report.
         """
-        batch = tuple(td.batch_size)
+        scenes = tuple(td.batch_size)
         reference = self.schedule.alphas_cumprod
-        x = torch.randn(batch + tuple(action_shape), generator=generator,
-                        dtype=reference.dtype, device=reference.device)
-        nonfinite = torch.zeros(batch, dtype=torch.bool, device=reference.device)
         timesteps = self.timesteps().tolist()
-        for t, t_prev in zip(timesteps, timesteps[1:] + [-1]):
+        per_row = generator is not None and not isinstance(generator, torch.Generator)
+        particles = 1 if self.corrector is None else self.corrector.particles
+        if per_row:  # [B·K, 1 + steps, *action_shape]: a^T, then one noise per step; scene b's from generator[b]
+            draws = draw_normal((scenes[0], particles, 1 + len(timesteps), *action_shape), generator,
+                                dtype=reference.dtype, device=reference.device).flatten(0, 1)
+        run = None
+        if self.corrector is not None:
+            run = self.corrector.start(self, td, len(timesteps), action_shape, generator)
+            td = run.td
+        batch = tuple(td.batch_size)
+        if per_row:
+            x = draws[:, 0]
+        else:
+            x = torch.randn(batch + tuple(action_shape), generator=generator, dtype=reference.dtype,
+                            device=reference.device)
+        nonfinite = torch.zeros(batch, dtype=torch.bool, device=reference.device)
+        clipped = torch.zeros(batch, dtype=torch.long, device=reference.device)
+        for k, (t, t_prev) in enumerate(zip(timesteps, timesteps[1:] + [-1])):
             t_now = torch.full(batch, t, dtype=torch.long, device=reference.device)
+            t_next = torch.full_like(t_now, t_prev)
             td.set(keys.NOISY_ACTION, x)
             td.set(keys.TIMESTEP, t_now)
-            eps = eps_module(td).get(keys.EPS)
-            x = self.step(eps, t_now, torch.full_like(t_now, t_prev), x, generator=generator)
-            nonfinite |= self.step_nonfinite
+            returned = eps_module(td)
+            out = self.step(returned.get(keys.EPS), t_now, t_next, x,
+                            noise=draws[:, 1 + k] if per_row else None, generator=None if per_row else generator)
+            nonfinite |= out.nonfinite
+            clipped += out.clipped
+            if run is None:
+                x = out.prev_sample
+                continue
+            correction = run.after_step(k, t_now, t_next, x, out.prev_sample, returned, eps_module)
+            x = correction.prev_sample
+            if correction.nonfinite is not None:
+                nonfinite |= correction.nonfinite
+            if correction.ancestors is not None:
+                nonfinite, clipped = nonfinite[correction.ancestors], clipped[correction.ancestors]
+        if run is not None and particles > 1:
+            chosen = run.select()
+            x, nonfinite, clipped = x[chosen], nonfinite[chosen], clipped[chosen]
         self.last_nonfinite = nonfinite
+        self.last_clipped_steps = clipped
         return x
 
 
@@ -121,8 +219,9 @@ class DDPMSampler(Sampler):
 
     variances = ("beta_tilde", "beta")
 
-    def __init__(self, schedule: NoiseSchedule, variance: str = "beta_tilde", clip_x0: float | None = 1.0):
-        super().__init__(schedule, clip_x0)
+    def __init__(self, schedule: NoiseSchedule, variance: str = "beta_tilde", clip_x0: float | None = 1.0,
+                 corrector: "Corrector | None" = None):
+        super().__init__(schedule, clip_x0, corrector)
         if variance not in self.variances:
             raise ValueError(f"variance must be one of {self.variances}, got {variance!r}")
         self.variance = variance
@@ -131,7 +230,7 @@ class DDPMSampler(Sampler):
         return torch.arange(self.schedule.num_steps - 1, -1, -1, device=self.schedule.betas.device)
 
     def step(self, eps, t, t_prev, x_t, noise=None, generator=None):
-        x0, _ = self.denoise(eps, t, x_t)
+        x0, _, nonfinite, clipped = self.denoise(eps, t, x_t)
         t_prev = torch.as_tensor(t_prev, device=x_t.device)
         alpha_bar, alpha_bar_prev = self.schedule.alpha_bar(t), self.schedule.alpha_bar(t_prev)
         alpha = alpha_bar / alpha_bar_prev
@@ -142,10 +241,10 @@ class DDPMSampler(Sampler):
         variance = torch.where(t_prev >= 0, variance, torch.zeros_like(variance))
         if noise is None:
             noise = _standard_normal(x_t, generator)
-        return mean + _coefficient(variance.sqrt(), x_t) * noise
+        return StepOutput(mean + _coefficient(variance.sqrt(), x_t) * noise, x0, nonfinite, clipped)
 
     def extra_repr(self) -> str:
-        return f"variance={self.variance!r}, clip_x0={self.clip_x0}"
+        return f"variance={self.variance!r}, clip_x0={self.clip_x0}, corrector={self.corrector!r}"
 
 
 class DDIMSampler(Sampler):
@@ -160,7 +259,8 @@ class DDIMSampler(Sampler):
     on the clean sample, and ``steps = T`` visits every timestep.
     """
 
-    def __init__(self, schedule: NoiseSchedule, steps: int = 10, eta: float = 0.0, clip_x0: float | None = 1.0):
+    def __init__(self, schedule: NoiseSchedule, steps: int = 10, eta: float = 0.0, clip_x0: float | None = 1.0,
+                 corrector: "Corrector | None" = None):
         super().__init__(schedule, clip_x0)
         if not 1 <= steps <= schedule.num_steps:
             raise ValueError(f"steps must lie in [1, {schedule.num_steps}] (the schedule's T), got {steps}")
@@ -168,13 +268,17 @@ class DDIMSampler(Sampler):
             raise ValueError(f"eta must be >= 0, got {eta}")
         self.steps = int(steps)
         self.eta = float(eta)
+        self.set_corrector(corrector)
+
+    def stochastic(self) -> bool:
+        return self.eta > 0
 
     def timesteps(self) -> torch.Tensor:
         last = self.schedule.num_steps - 1
         return torch.linspace(last, 0, self.steps, dtype=torch.float64).round().long().to(self.schedule.betas.device)
 
     def step(self, eps, t, t_prev, x_t, noise=None, generator=None):
-        x0, eps = self.denoise(eps, t, x_t)
+        x0, eps, nonfinite, clipped = self.denoise(eps, t, x_t)
         alpha_bar, alpha_bar_prev = self.schedule.alpha_bar(t), self.schedule.alpha_bar(t_prev)
         sigma = (self.eta * ((1 - alpha_bar_prev) / (1 - alpha_bar)).sqrt()
                  * (1 - alpha_bar / alpha_bar_prev).sqrt())
@@ -184,7 +288,7 @@ class DDIMSampler(Sampler):
             if noise is None:
                 noise = _standard_normal(x_t, generator)
             x_prev = x_prev + _coefficient(sigma, x_t) * noise
-        return x_prev
+        return StepOutput(x_prev, x0, nonfinite, clipped)
 
     def extra_repr(self) -> str:
-        return f"steps={self.steps}, eta={self.eta}, clip_x0={self.clip_x0}"
+        return f"steps={self.steps}, eta={self.eta}, clip_x0={self.clip_x0}, corrector={self.corrector!r}"
