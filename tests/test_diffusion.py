@@ -331,3 +331,63 @@ def test_build_errors_messages():
         with pytest.raises(RecipeError) as error:
             build_schedule(spec)
         assert error.value.key == key
+
+
+# --- the tabled loop (per-step coefficients computed once) ---------------------------------------
+
+
+def _poisoned(noisy_action, timestep):
+    eps = 0.8 * noisy_action + 0.05 * timestep.to(noisy_action.dtype).reshape(-1, 1, 1) - 0.2
+    eps[1, 0, 0] = float("nan")
+    return eps
+
+
+@pytest.mark.parametrize("sampler_spec", [{"type": "ddpm"}, {"type": "ddpm", "variance": "beta", "clip_x0": None},
+                                          {"type": "ddim", "steps": 6}, {"type": "ddim", "steps": 6, "eta": 0.5},
+                                          {"type": "ddim", "steps": 20, "eta": 1.0, "clip_x0": 0.3}])
+def test_sample_equals_its_steps_bit_for_bit(sampler_spec):
+    """sample() takes its coefficients from a table; it must give the bits that step() gives at each t."""
+    schedule = NoiseSchedule.cosine(20)
+    sampler = build_sampler(sampler_spec, schedule)
+    module = eps_module(_poisoned)
+    out = sampler.sample(module, TensorDict({}, batch_size=[3]), (2, 2), generator=torch.Generator().manual_seed(4))
+
+    generator = torch.Generator().manual_seed(4)
+    x = torch.randn(3, 2, 2, generator=generator)
+    timesteps = sampler.timesteps().tolist()
+    nonfinite, clipped = torch.zeros(3, dtype=torch.bool), torch.zeros(3, dtype=torch.long)
+    for t, t_prev in zip(timesteps, timesteps[1:] + [-1]):
+        step = sampler.step(_poisoned(x, long([t] * 3)), long([t] * 3), long([t_prev] * 3), x, generator=generator)
+        x, nonfinite, clipped = step.prev_sample, nonfinite | step.nonfinite, clipped + step.clipped
+    assert torch.equal(out, x)
+    assert torch.equal(sampler.last_nonfinite, nonfinite) and nonfinite.tolist() == [False, True, False]
+    assert torch.equal(sampler.last_clipped_steps, clipped)
+    if sampler.clip_x0 is not None:
+        assert clipped.sum() > 0  # the clamp was exercised
+
+
+def test_coefficient_table_is_cached_and_follows_the_schedule_and_settings():
+    schedule = NoiseSchedule.cosine(10)
+    sampler = DDIMSampler(schedule, steps=5, eta=0.5)
+    table = sampler.coefficient_table(torch.float32, "cpu")
+    assert sampler.coefficient_table(torch.float32, "cpu") is table  # computed once
+    assert table[0].tolist() == [9, 7, 4, 2, 0, -1]
+    sqrt_abar, sqrt_one_minus_abar, c = table[1][0]
+    assert sqrt_abar == pytest.approx(math.sqrt(abar_of(schedule, 9)), rel=1e-6)
+    assert sqrt_one_minus_abar == pytest.approx(math.sqrt(1 - abar_of(schedule, 9)), rel=1e-6)
+    assert c["sigma"] > 0 and table[1][-1][2]["sigma"] == 0.0  # no noise on the final step
+
+    sampler.eta = 1.0
+    assert sampler.coefficient_table(torch.float32, "cpu")[1][0][2]["sigma"] > c["sigma"]
+    sampler.steps = 3
+    assert sampler.coefficient_table(torch.float32, "cpu")[0].tolist() == [9, 4, 0, -1]
+    assert sampler.coefficient_table(torch.float64, "cpu") is not sampler.coefficient_table(torch.float32, "cpu")
+    before = sampler.coefficient_table(torch.float32, "cpu")[1][0][0]
+    with torch.no_grad():  # the schedule changed in place (its version moves): the table follows
+        schedule.alphas_cumprod_f64.mul_(0.5)
+    assert sampler.coefficient_table(torch.float32, "cpu")[1][0][0] == pytest.approx(before * math.sqrt(0.5), rel=1e-6)
+
+    ddpm = DDPMSampler(NoiseSchedule.cosine(10))
+    plain = ddpm.coefficient_table(torch.float32, "cpu")[1][3][2]["sigma"]
+    ddpm.variance = "beta"
+    assert ddpm.coefficient_table(torch.float32, "cpu")[1][3][2]["sigma"] > plain  # β > β̃

@@ -20,6 +20,15 @@ x̂0 = (x_t - sqrt(1 - ᾱ_t) ε) / sqrt(ᾱ_t), then guards it:
 A sampler may carry a corrector (:mod:`ccdp.diffusion.correctors`: SMC particles with
 Feynman–Kac weights, or Langevin steps), which hooks into the same loop through
 ``corrector.start`` / ``run.after_step`` / ``run.select``.
+
+Cost (issue 12): at batch 1 a step's tensor ops, not the network's flops, set the time. The loop
+therefore looks the coefficients of every visited step up in a table computed once per schedule,
+dtype, device and settings (:meth:`Sampler.coefficient_table`; the same float64 arithmetic, cast
+the same way, as :meth:`Sampler.step`, so the same bits), writes timestep tensors that are views of
+one buffer, finds non-finite x̂0 with one ``isfinite`` (a finite x̂0 implies a finite ε), skips
+DDPM's unused ε recomputation, and reduces the per-row flags once at the end (or before a
+corrector resamples): about 13 tensor ops per step, where there were about 60.
+``benchmarks/step_overhead.py`` times it against TorchRL's ``DiffusionActor``.
 """
 
 from __future__ import annotations
@@ -76,8 +85,48 @@ class StepOutput:
     clipped: torch.Tensor  # bool [*batch]: the x̂0 clamp changed the prediction
 
 
+class _Flags:
+    """The per-row flags of one :meth:`Sampler.sample` call, folded lazily.
+
+    Each step only appends its element masks (x̂0 finite; clamp changed x̂0), so that a step
+    costs no reduction; :meth:`fold` reduces what was appended to the per-row flags, at the end
+    or before a corrector moves rows between particles.
+    """
+
+    def __init__(self, batch: tuple, device):
+        self.batch = batch
+        self.nonfinite = torch.zeros(batch, dtype=torch.bool, device=device)
+        self.clipped = torch.zeros(batch, dtype=torch.long, device=device)
+        self.finite: list[torch.Tensor] = []
+        self.changed: list[torch.Tensor] = []
+
+    def fold(self) -> None:
+        if self.finite:
+            finite = torch.stack(self.finite).reshape(len(self.finite), *self.batch, -1)
+            self.nonfinite |= ~finite.all(-1).all(0)
+            self.finite = []
+        if self.changed:
+            changed = torch.stack(self.changed).reshape(len(self.changed), *self.batch, -1)
+            self.clipped += changed.any(-1).sum(0)
+            self.changed = []
+
+    def reindex(self, ancestors: torch.Tensor) -> None:
+        self.fold()
+        self.nonfinite, self.clipped = self.nonfinite[ancestors], self.clipped[ancestors]
+
+
 class Sampler(nn.Module):
     """Base class: the generic reverse-diffusion loop over a :class:`NoiseSchedule`.
+
+    A subclass says which timesteps it visits (:meth:`timesteps`), which per-step coefficients
+    its update needs (:meth:`coefficients`, float64 per sample) and how the update goes
+    (:meth:`update`). :meth:`step` (one step at any per-sample timesteps) and :meth:`sample`
+    (the loop) both run that one update; :meth:`sample` takes the coefficients of its visited
+    steps from a table it computes once per schedule, dtype, device and sampler settings
+    (:meth:`coefficient_table`), as the Python numbers the float32 (or x's dtype) per-sample
+    coefficients would hold, so a step is about 13 tensor ops and the same bits as :meth:`step`.
+    A subclass that overrides :meth:`step` or :meth:`denoise` itself gets the plain loop
+    (each step through ``self.step``) instead.
 
     Attributes (set by :meth:`sample`, for the last call):
         last_nonfinite: bool [*batch]: the sample met a non-finite ε or x̂0 in
@@ -85,6 +134,10 @@ class Sampler(nn.Module):
         last_clipped_steps: long [*batch]: in how many steps the x̂0 clamp
             changed the prediction.
     """
+
+    #: whether :meth:`update` reads ε (DDIM's direction term); DDPM's posterior mean needs x̂0 only,
+    #: so its loop skips recomputing ε from the clamped x̂0.
+    update_reads_eps = True
 
     def __init__(self, schedule: NoiseSchedule, clip_x0: float | None = 1.0, corrector: "Corrector | None" = None):
         super().__init__()
@@ -97,6 +150,7 @@ class Sampler(nn.Module):
         self.last_nonfinite: torch.Tensor | None = None
         self.last_clipped_steps: torch.Tensor | None = None
         self.corrector = None
+        self._table: tuple | None = None  # (key, table): see coefficient_table
         if corrector is not None:
             self.set_corrector(corrector)
 
@@ -115,26 +169,95 @@ class Sampler(nn.Module):
         """The training timesteps visited, in descending order (long [num_sampling_steps])."""
         raise NotImplementedError
 
-    def step(self, eps: torch.Tensor, t: torch.Tensor, t_prev: torch.Tensor, x_t: torch.Tensor,
-             noise: torch.Tensor | None = None, generator: torch.Generator | None = None) -> StepOutput:
-        """One reverse update x_t -> x_{t_prev}; `t`, `t_prev` are long [*batch], t_prev < 0 is the last step."""
+    def coefficients(self, t: torch.Tensor, t_prev: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The update's coefficients for steps t -> t_prev (long, any shape): name -> float64 of that shape."""
         raise NotImplementedError
+
+    def update(self, x_t: torch.Tensor, x0: torch.Tensor, eps: torch.Tensor | None, c: dict,
+               noise: torch.Tensor | None) -> torch.Tensor:
+        """x_{t_prev} from the guarded x̂0 (and ε, if :attr:`update_reads_eps`); ``c``: :meth:`coefficients`,
+        each a Python number or a tensor that broadcasts over x_t. `noise` is None when not :meth:`stochastic`."""
+        raise NotImplementedError
+
+    def coefficients_key(self) -> tuple:
+        """The settings :meth:`coefficients` depends on besides the schedule (part of the table's cache key)."""
+        return ()
+
+    def coefficient_table(self, dtype: torch.dtype, device) -> tuple[torch.Tensor, list[tuple[float, float, dict]]]:
+        """(timesteps [n + 1] long with a final -1, [(sqrt ᾱ_t, sqrt(1 − ᾱ_t), coefficients)] per visited step).
+
+        The numbers are the float64 values cast to ``dtype`` (as :meth:`step` casts them), held as
+        Python floats. Cached; recomputed when the schedule's ᾱ (its storage or version), the dtype,
+        the device, the visited timesteps or :meth:`coefficients_key` change.
+        """
+        abar = self.schedule.alphas_cumprod_f64
+        timesteps = self.timesteps().to(abar.device)
+        key = (dtype, torch.device(device) if device is not None else abar.device, abar.data_ptr(), abar._version,
+               abar.device, tuple(timesteps.tolist()), self.coefficients_key())
+        cached = getattr(self, "_table", None)
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        t_all = torch.cat([timesteps, timesteps.new_full((1,), -1)])
+        t, t_prev = t_all[:-1], t_all[1:]
+        alpha_bar = self.schedule.alpha_bar(t)
+        columns = {"sqrt_abar": alpha_bar.sqrt(), "sqrt_one_minus_abar": (1 - alpha_bar).sqrt(),
+                   **self.coefficients(t, t_prev)}
+        values = {name: value.to(dtype).tolist() for name, value in columns.items()}
+        steps = [(values["sqrt_abar"][k], values["sqrt_one_minus_abar"][k],
+                  {name: values[name][k] for name in columns if name not in ("sqrt_abar", "sqrt_one_minus_abar")})
+                 for k in range(len(t))]
+        table = (t_all.to(device), steps)
+        self._table = (key, table)
+        return table
+
+    def _guard(self, eps: torch.Tensor, x_t: torch.Tensor, sqrt_abar, sqrt_one_minus_abar, need_eps: bool):
+        """The module docstring's guarded x̂0 -> (x̂0, ε or None, finite [like x̂0], clamp changed [like x̂0] or None).
+
+        ``x̂0`` finite implies ε finite (sqrt(1 − ᾱ) > 0 and x_t finite), so one isfinite covers both."""
+        x0 = (x_t - sqrt_one_minus_abar * eps) / sqrt_abar
+        finite = torch.isfinite(x0)
+        x0 = torch.where(finite, x0, 0.0)
+        changed = None
+        if self.clip_x0 is not None:
+            clamped = x0.clamp(-self.clip_x0, self.clip_x0)
+            changed = clamped != x0
+            x0 = clamped
+            if need_eps:
+                eps = (x_t - sqrt_abar * x0) / sqrt_one_minus_abar
+        elif need_eps:
+            eps = torch.where(finite, eps, (x_t - sqrt_abar * x0) / sqrt_one_minus_abar)
+        return x0, (eps if need_eps else None), finite, changed
 
     def denoise(self, eps: torch.Tensor, t: torch.Tensor, x_t: torch.Tensor):
         """The guarded prediction described in the module docstring -> (x̂0, ε, nonfinite [*batch], clipped [*batch])."""
-        x0 = self.schedule.predict_x0(x_t, eps, t)
-        bad = ~(torch.isfinite(eps) & torch.isfinite(x0))
-        x0 = torch.where(bad, torch.zeros_like(x0), x0)
-        batch = torch.as_tensor(t).shape
-        clipped = torch.zeros(batch, dtype=torch.bool, device=x_t.device)
-        if self.clip_x0 is not None:
-            clamped = x0.clamp(-self.clip_x0, self.clip_x0)
-            clipped = (clamped != x0).reshape(*batch, -1).any(-1)
-            x0 = clamped
-            eps = self.schedule.predict_eps(x_t, x0, t)
+        alpha_bar = self.schedule.alpha_bar(t)
+        batch = alpha_bar.shape
+        x0, eps, finite, changed = self._guard(eps, x_t, _coefficient(alpha_bar.sqrt(), x_t),
+                                               _coefficient((1 - alpha_bar).sqrt(), x_t), need_eps=True)
+        nonfinite = ~finite.reshape(*batch, -1).all(-1)
+        if changed is None:
+            clipped = torch.zeros(batch, dtype=torch.bool, device=x_t.device)
         else:
-            eps = torch.where(bad, self.schedule.predict_eps(x_t, x0, t), eps)
-        return x0, eps, bad.reshape(*batch, -1).any(-1), clipped
+            clipped = changed.reshape(*batch, -1).any(-1)
+        return x0, eps, nonfinite, clipped
+
+    def step(self, eps: torch.Tensor, t: torch.Tensor, t_prev: torch.Tensor, x_t: torch.Tensor,
+             noise: torch.Tensor | None = None, generator: torch.Generator | None = None) -> StepOutput:
+        """One reverse update x_t -> x_{t_prev}; `t`, `t_prev` are long [*batch], t_prev < 0 is the last step."""
+        x0, eps, nonfinite, clipped = self.denoise(eps, t, x_t)
+        t = torch.as_tensor(t, device=x_t.device)
+        t_prev = torch.as_tensor(t_prev, device=x_t.device)
+        c = {name: _coefficient(value, x_t) for name, value in self.coefficients(t, t_prev).items()}
+        if not self.stochastic():
+            noise = None
+        elif noise is None:
+            noise = _standard_normal(x_t, generator)
+        return StepOutput(self.update(x_t, x0, eps, c, noise), x0, nonfinite, clipped)
+
+    def _tabled(self) -> bool:
+        """Whether :meth:`sample` may run its tabled loop: this class keeps the base step and denoise."""
+        cls = type(self)
+        return cls.step is Sampler.step and cls.denoise is Sampler.denoise
 
     @torch.no_grad()
     def sample(self, eps_module: Callable[[TensorDictBase], TensorDictBase], td: TensorDictBase,
@@ -159,43 +282,72 @@ class Sampler(nn.Module):
         """
         scenes = tuple(td.batch_size)
         reference = self.schedule.alphas_cumprod
-        timesteps = self.timesteps().tolist()
+        dtype, device = reference.dtype, reference.device
+        tabled = self._tabled()
+        if tabled:
+            t_all, table = self.coefficient_table(dtype, device)
+            num_steps = len(table)
+        else:
+            timesteps = self.timesteps().tolist()
+            num_steps = len(timesteps)
         per_row = generator is not None and not isinstance(generator, torch.Generator)
         particles = 1 if self.corrector is None else self.corrector.particles
         if per_row:  # [B·K, 1 + steps, *action_shape]: a^T, then one noise per step; scene b's from generator[b]
-            draws = draw_normal((scenes[0], particles, 1 + len(timesteps), *action_shape), generator,
-                                dtype=reference.dtype, device=reference.device).flatten(0, 1)
+            draws = draw_normal((scenes[0], particles, 1 + num_steps, *action_shape), generator,
+                                dtype=dtype, device=device).flatten(0, 1).unbind(1)
         run = None
         if self.corrector is not None:
-            run = self.corrector.start(self, td, len(timesteps), action_shape, generator)
+            run = self.corrector.start(self, td, num_steps, action_shape, generator)
             td = run.td
         batch = tuple(td.batch_size)
         if per_row:
-            x = draws[:, 0]
+            x = draws[0]
         else:
-            x = torch.randn(batch + tuple(action_shape), generator=generator, dtype=reference.dtype,
-                            device=reference.device)
-        nonfinite = torch.zeros(batch, dtype=torch.bool, device=reference.device)
-        clipped = torch.zeros(batch, dtype=torch.long, device=reference.device)
-        for k, (t, t_prev) in enumerate(zip(timesteps, timesteps[1:] + [-1])):
-            t_now = torch.full(batch, t, dtype=torch.long, device=reference.device)
-            t_next = torch.full_like(t_now, t_prev)
+            x = torch.randn(batch + tuple(action_shape), generator=generator, dtype=dtype, device=device)
+        flags = _Flags(batch, device)
+        stochastic = self.stochastic()
+        if tabled:  # every step's timestep tensor [*batch] at once (views of one buffer)
+            t_rows = t_all.reshape(-1, *(1,) * len(batch)).expand(num_steps + 1, *batch).contiguous().unbind(0)
+            need_eps = self.update_reads_eps
+        for k in range(num_steps):
+            if tabled:
+                t_now, t_next = t_rows[k], t_rows[k + 1]
+            else:
+                t_now = torch.full(batch, timesteps[k], dtype=torch.long, device=device)
+                t_next = torch.full_like(t_now, timesteps[k + 1] if k + 1 < num_steps else -1)
             td.set(keys.NOISY_ACTION, x)
             td.set(keys.TIMESTEP, t_now)
             returned = eps_module(td)
-            out = self.step(returned.get(keys.EPS), t_now, t_next, x,
-                            noise=draws[:, 1 + k] if per_row else None, generator=None if per_row else generator)
-            nonfinite |= out.nonfinite
-            clipped += out.clipped
+            noise = draws[1 + k] if per_row else None
+            if tabled:
+                sqrt_abar, sqrt_one_minus_abar, c = table[k]
+                x0, eps, finite, changed = self._guard(returned.get(keys.EPS), x, sqrt_abar, sqrt_one_minus_abar,
+                                                       need_eps)
+                flags.finite.append(finite)
+                if changed is not None:
+                    flags.changed.append(changed)
+                if not stochastic:
+                    noise = None
+                elif noise is None:
+                    noise = _standard_normal(x, generator)
+                x_prev = self.update(x, x0, eps, c, noise)
+            else:
+                out = self.step(returned.get(keys.EPS), t_now, t_next, x, noise=noise,
+                                generator=None if per_row else generator)
+                flags.nonfinite |= out.nonfinite
+                flags.clipped += out.clipped
+                x_prev = out.prev_sample
             if run is None:
-                x = out.prev_sample
+                x = x_prev
                 continue
-            correction = run.after_step(k, t_now, t_next, x, out.prev_sample, returned, eps_module)
+            correction = run.after_step(k, t_now, t_next, x, x_prev, returned, eps_module)
             x = correction.prev_sample
             if correction.nonfinite is not None:
-                nonfinite |= correction.nonfinite
+                flags.nonfinite |= correction.nonfinite
             if correction.ancestors is not None:
-                nonfinite, clipped = nonfinite[correction.ancestors], clipped[correction.ancestors]
+                flags.reindex(correction.ancestors)
+        flags.fold()
+        nonfinite, clipped = flags.nonfinite, flags.clipped
         if run is not None and particles > 1:
             chosen = run.select()
             x, nonfinite, clipped = x[chosen], nonfinite[chosen], clipped[chosen]
@@ -218,6 +370,7 @@ class DDPMSampler(Sampler):
     """
 
     variances = ("beta_tilde", "beta")
+    update_reads_eps = False
 
     def __init__(self, schedule: NoiseSchedule, variance: str = "beta_tilde", clip_x0: float | None = 1.0,
                  corrector: "Corrector | None" = None):
@@ -229,19 +382,25 @@ class DDPMSampler(Sampler):
     def timesteps(self) -> torch.Tensor:
         return torch.arange(self.schedule.num_steps - 1, -1, -1, device=self.schedule.betas.device)
 
-    def step(self, eps, t, t_prev, x_t, noise=None, generator=None):
-        x0, _, nonfinite, clipped = self.denoise(eps, t, x_t)
-        t_prev = torch.as_tensor(t_prev, device=x_t.device)
+    def coefficients_key(self) -> tuple:
+        return (self.variance,)
+
+    def coefficients(self, t, t_prev):
         alpha_bar, alpha_bar_prev = self.schedule.alpha_bar(t), self.schedule.alpha_bar(t_prev)
         alpha = alpha_bar / alpha_bar_prev
         beta = 1 - alpha
-        mean = (_coefficient(alpha_bar_prev.sqrt() * beta / (1 - alpha_bar), x_t) * x0
-                + _coefficient(alpha.sqrt() * (1 - alpha_bar_prev) / (1 - alpha_bar), x_t) * x_t)
         variance = beta * (1 - alpha_bar_prev) / (1 - alpha_bar) if self.variance == "beta_tilde" else beta
-        variance = torch.where(t_prev >= 0, variance, torch.zeros_like(variance))
-        if noise is None:
-            noise = _standard_normal(x_t, generator)
-        return StepOutput(mean + _coefficient(variance.sqrt(), x_t) * noise, x0, nonfinite, clipped)
+        variance = torch.where(t_prev.to(alpha_bar.device) >= 0, variance, torch.zeros_like(variance))
+        return {"x0": alpha_bar_prev.sqrt() * beta / (1 - alpha_bar),
+                "x_t": alpha.sqrt() * (1 - alpha_bar_prev) / (1 - alpha_bar),
+                "sigma": variance.sqrt()}
+
+    def update(self, x_t, x0, eps, c, noise):
+        mean = c["x0"] * x0 + c["x_t"] * x_t
+        sigma = c["sigma"]
+        if isinstance(sigma, float) and sigma == 0.0:  # the final step (the noise is drawn all the same)
+            return mean
+        return mean + sigma * noise
 
     def extra_repr(self) -> str:
         return f"variance={self.variance!r}, clip_x0={self.clip_x0}, corrector={self.corrector!r}"
@@ -277,18 +436,24 @@ class DDIMSampler(Sampler):
         last = self.schedule.num_steps - 1
         return torch.linspace(last, 0, self.steps, dtype=torch.float64).round().long().to(self.schedule.betas.device)
 
-    def step(self, eps, t, t_prev, x_t, noise=None, generator=None):
-        x0, eps, nonfinite, clipped = self.denoise(eps, t, x_t)
+    def coefficients_key(self) -> tuple:
+        return (self.eta,)
+
+    def coefficients(self, t, t_prev):
         alpha_bar, alpha_bar_prev = self.schedule.alpha_bar(t), self.schedule.alpha_bar(t_prev)
         sigma = (self.eta * ((1 - alpha_bar_prev) / (1 - alpha_bar)).sqrt()
                  * (1 - alpha_bar / alpha_bar_prev).sqrt())
-        direction = (1 - alpha_bar_prev - sigma**2).clamp(min=0).sqrt()
-        x_prev = _coefficient(alpha_bar_prev.sqrt(), x_t) * x0 + _coefficient(direction, x_t) * eps
-        if self.eta > 0:
-            if noise is None:
-                noise = _standard_normal(x_t, generator)
-            x_prev = x_prev + _coefficient(sigma, x_t) * noise
-        return StepOutput(x_prev, x0, nonfinite, clipped)
+        return {"x0": alpha_bar_prev.sqrt(), "eps": (1 - alpha_bar_prev - sigma**2).clamp(min=0).sqrt(),
+                "sigma": sigma}
+
+    def update(self, x_t, x0, eps, c, noise):
+        x_prev = c["x0"] * x0 + c["eps"] * eps
+        if noise is None:
+            return x_prev
+        sigma = c["sigma"]
+        if isinstance(sigma, float) and sigma == 0.0:  # the final step (the noise is drawn all the same)
+            return x_prev
+        return x_prev + sigma * noise
 
     def extra_repr(self) -> str:
         return f"steps={self.steps}, eta={self.eta}, clip_x0={self.clip_x0}, corrector={self.corrector!r}"
