@@ -1,4 +1,4 @@
-"""Render the README's scene strip: python docs/render_scenes.py [--out docs/scenes.png]."""
+"""Render the README's scene grid (all six tasks): python docs/render_scenes.py [--out docs/scenes.png]."""
 
 import argparse
 
@@ -8,7 +8,10 @@ from ccdp.tasks import make_env, task_class
 from ccdp.tasks.demonstrator import ScriptedDemonstrator
 from ccdp.tasks.render import write_png
 
-SCENES = (("reach2d", 1, False, "top"), ("button_pressing", 0, False, "overview"), ("door_opening", 0, True, "overview"))
+SCENES = (("reach2d", 1, False, "top"), ("button_pressing", 0, False, "overview"), ("door_opening", 0, True, "overview"),
+          ("object_manipulation", 0, False, "overview"), ("object_packing", 0, True, "overview"),
+          ("bartender", 0, True, "overview"))
+COLUMNS = 3
 
 
 def main() -> None:
@@ -25,8 +28,13 @@ def main() -> None:
             env.step(ScriptedDemonstrator(env)(td))
         tiles.append(env.render(0, width=args.width, height=height, camera=camera))
     gap = np.full((height, 6, 3), 255, dtype=np.uint8)
-    strip = np.concatenate([tiles[0], gap, tiles[1], gap, tiles[2]], axis=1)
-    print(f"-> {write_png(args.out, strip)}")
+    rows = []
+    for r in range(0, len(tiles), COLUMNS):
+        row = [x for tile in tiles[r:r + COLUMNS] for x in (tile, gap)][:-1]
+        rows.append(np.concatenate(row, axis=1))
+    band = np.full((6, rows[0].shape[1], 3), 255, dtype=np.uint8)
+    grid = np.concatenate([x for row in rows for x in (row, band)][:-1], axis=0)
+    print(f"-> {write_png(args.out, grid)}")
 
 
 if __name__ == "__main__":

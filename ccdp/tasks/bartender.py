@@ -296,6 +296,7 @@ class Bartender(TaskEnv):
         data.qvel[layout.hand_dof] = 0.0
         data.ctrl[:] = rest
         mujoco.mj_forward(self.models[i], data)
+        self.frame(i)
         self.bottle[i] = DOSE
         self._waypoint[i] = 0
         self._reset_pour(i)
@@ -338,13 +339,13 @@ class Bartender(TaskEnv):
         qpos, qvel = data.qpos, data.qvel
         data.ctrl[:] = target
         if self.bottle[i] <= 0.0 or max(qpos[qt], target[2]) + SWING_MARGIN < pour_angle(self.bottle[i]):
-            mujoco.mj_step(model, data, nstep=SUBSTEPS)  # the bottle cannot pour in this waypoint
+            self.physics_step(i, SUBSTEPS)  # the bottle cannot pour in this waypoint
             self._note_tilt(i, qpos[qt], qpos[qx], qpos[qy])
             return
         dt = model.opt.timestep
         cups = self.models[i].body_pos[self.layout.cup_bodies, :2].tolist()
         for _ in range(SUBSTEPS):
-            mujoco.mj_step(model, data)
+            self.physics_step(i)
             tilt = float(qpos[qt])
             self._note_tilt(i, tilt, qpos[qx], qpos[qy])
             rate = outflow_rate(tilt, self.bottle[i])

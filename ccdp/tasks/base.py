@@ -38,7 +38,7 @@ from __future__ import annotations
 import dataclasses
 import zlib
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, Callable, ClassVar
 
 import numpy as np
 import torch
@@ -52,6 +52,7 @@ import mujoco  # noqa: E402  (ccdp/__init__.py sets MUJOCO_GL=egl before any muj
 
 ASSETS = Path(__file__).parent / "assets"
 SPLITS = ("demo", "val", "test")
+FRAME_RATE = 30.0  # frames per second of simulated time while a frame hook is set (videos)
 
 
 def scenario_seed(task: str, split: str, seed: int, episode: int) -> np.random.SeedSequence:
@@ -154,6 +155,11 @@ class TaskEnv(EnvBase):
         self.models = [_copy_model(base_model) for _ in range(batch_size)]
         self.datas = [mujoco.MjData(m) for m in self.models]
         self.scenarios: list[Any] = [None] * batch_size
+        # Videos: a frame hook, called with a scene index every ``frame_every`` physics substeps of that scene
+        # and once after every kinematic move; None (the default) costs one attribute check per physics call.
+        self.frame_hook: Callable[[int], None] | None = None
+        self.frame_every = max(1, round(1.0 / (FRAME_RATE * base_model.opt.timestep)))
+        self._frame_phase = np.zeros(batch_size, dtype=np.int64)  # substeps since the last frame, per scene
         self.scenario_log: dict[int, Any] = {}
         self.episodes = np.zeros(batch_size, dtype=np.int64)  # the episode each scene is in
         self.rngs: list[np.random.Generator] = [np.random.default_rng(0)] * batch_size
@@ -191,9 +197,42 @@ class TaskEnv(EnvBase):
         states = []
         for target in chunk:
             self.datas[i].ctrl[:] = target
-            settle(self.models[i], self.datas[i], self.substeps)
+            self.physics_step(i, self.substeps)
             states.append(self.observe(i))
         return np.stack(states)
+
+    def physics_step(self, i: int, n: int = 1) -> None:
+        """Advance scene ``i``'s physics ``n`` substeps with its current controls.
+
+        Without a frame hook this is one ``mj_step(..., nstep=n)``. With one, the substeps run in pieces
+        and the hook is called every ``frame_every`` substeps of the scene (counted across calls, so
+        frames are evenly spaced in simulated time); splitting ``nstep`` does not change the physics.
+        """
+        hook = self.frame_hook
+        if hook is None:
+            mujoco.mj_step(self.models[i], self.datas[i], nstep=n)
+            return
+        model, data, every = self.models[i], self.datas[i], self.frame_every
+        phase = int(self._frame_phase[i])
+        while n > 0:
+            k = min(n, every - phase)
+            mujoco.mj_step(model, data, nstep=k)
+            n -= k
+            phase += k
+            if phase >= every:
+                phase = 0
+                hook(i)
+        self._frame_phase[i] = phase
+
+    def frame(self, i: int) -> None:
+        """Call the frame hook for scene ``i`` (after a kinematic move: bodies placed directly); no-op without one.
+
+        The hook must not change the scene's ``MjData`` (ccdp.video renders from a copy), and it may be
+        called before derived quantities (``xpos``) are up to date with ``qpos`` / ``mocap_pos``.
+        """
+        hook = self.frame_hook
+        if hook is not None:
+            hook(i)
 
     def outcome(self, i: int) -> Outcome:
         """Read the physical state of scene ``i`` after a chunk."""
@@ -288,8 +327,13 @@ class TaskEnv(EnvBase):
             self.scenarios[i] = self.sample_scenario(self.rngs[i])
             self.scenario_log[episode] = self.scenarios[i]
             mujoco.mj_resetData(self.models[i], self.datas[i])
-            self.apply_scenario(i, self.scenarios[i])
+            hook, self.frame_hook = self.frame_hook, None  # no frames of a scene half set up
+            try:
+                self.apply_scenario(i, self.scenarios[i])
+            finally:
+                self.frame_hook = hook
             mujoco.mj_forward(self.models[i], self.datas[i])
+            self.frame(i)  # the scene as the episode starts
             self._attempts[i] = 0
             self._subgoals[i] = 0
             self._hist_actions[i] = self.rest_action(i)
@@ -391,5 +435,6 @@ def _copy_model(model: "mujoco.MjModel") -> "mujoco.MjModel":
 
 
 def settle(model: "mujoco.MjModel", data: "mujoco.MjData", steps: int) -> None:
-    """Advance the physics ``steps`` substeps with the current controls."""
+    """Advance the physics ``steps`` substeps with the current controls (no frame hook: tasks use
+    :meth:`TaskEnv.physics_step`)."""
     mujoco.mj_step(model, data, nstep=steps)

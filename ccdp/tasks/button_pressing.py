@@ -124,6 +124,7 @@ class ButtonPressing(TaskEnv):
         """Finger back to its rest pose above the panel centre (kinematic: free space)."""
         self._place_finger(i, REST_XY, REST_Z)
         mujoco.mj_forward(self.models[i], self.datas[i])
+        self.frame(i)
         self._max_travel[i] = 0.0
 
     def rest_action(self, i: int) -> np.ndarray:
@@ -155,17 +156,18 @@ class ButtonPressing(TaskEnv):
         """One press at ``target`` (x, y) in scene ``i``: hover, descend, hold, rise."""
         model, data = self.models[i], self.datas[i]
         self._place_finger(i, target, HOVER_Z)
+        self.frame(i)  # the kinematic move over the target
         ctrl = data.ctrl
         largest = 0.0
         lowest = np.inf
         for k in range(DESCENT_STEPS + HOLD_STEPS):
             ctrl[self._press_actuator] = HOVER_Z + (PRESS_Z - HOVER_Z) * min(1.0, (k + 1) / DESCENT_STEPS)
-            mujoco.mj_step(model, data)
+            self.physics_step(i)
             largest = max(largest, -data.qpos[self._button_qpos])
             lowest = min(lowest, data.qpos[self._finger_qpos])
         bottom = model.body_pos[self._mount, :2].copy()
         ctrl[self._press_actuator] = HOVER_Z  # rise: the button only springs back, no need to watch it
-        mujoco.mj_step(model, data, nstep=RISE_STEPS)
+        self.physics_step(i, RISE_STEPS)
         return Press(travel=float(largest), lowest_z=float(lowest), bottom=bottom)
 
     def outcome(self, i: int) -> Outcome:

@@ -163,6 +163,7 @@ class DoorOpening(TaskEnv):
         mujoco.mj_resetData(model, data)  # qpos 0: door shut, hand at the handle; eq_active from the model
         data.eq_active[:] = 1
         mujoco.mj_forward(model, data)
+        self.frame(i)
 
     # ----------------------------------------------------------- physics
     def handle_displacement(self, i: int) -> np.ndarray:

@@ -350,6 +350,7 @@ class ObjectManipulation(TaskEnv):
         self._target[i] = np.r_[RIGHT_REST, LEFT_REST]
         data.ctrl[:] = self._target[i]
         mujoco.mj_forward(model, data)
+        self.frame(i)
         self._done[i] = 0
         self._executed[i] = self.rest_action(i)
         self._refused[i] = False
@@ -413,7 +414,7 @@ class ObjectManipulation(TaskEnv):
         alpha = 1.0 - np.exp(-CONTROL_EVERY * model.opt.timestep / LOAD_TAU)
         for target in targets:
             data.ctrl[:] = target
-            mujoco.mj_step(model, data, nstep=CONTROL_EVERY)
+            self.physics_step(i, CONTROL_EVERY)
             self._grasp_logic(i, grip, alpha)
 
     def _free_space(self, i: int, start: np.ndarray, end: np.ndarray) -> bool:
@@ -445,6 +446,7 @@ class ObjectManipulation(TaskEnv):
                 self._refused[i, h] = False  # an open hand may grasp again
         data.ctrl[:] = target
         mujoco.mj_forward(self.models[i], data)
+        self.frame(i)
 
     def _grasp_logic(self, i: int, grip: np.ndarray, alpha: float) -> None:
         """Release, engage and slip (see the module docstring); runs every control tick, so kept scalar."""

@@ -348,6 +348,7 @@ class ObjectPacking(TaskEnv):
             self._set_active(i, k, True)
             self.datas[i].mocap_pos[self.layout.gripper_mocap] = self.object_position(i, k)
         mujoco.mj_forward(self.models[i], self.datas[i])
+        self.frame(i)
 
     def rest_action(self, i: int) -> np.ndarray:
         return self.datas[i].mocap_pos[self.layout.gripper_mocap].copy()
@@ -397,6 +398,7 @@ class ObjectPacking(TaskEnv):
             if not guarded:
                 # a contact stops the carry: the cube is let go there and the hand waits
                 position, guarded = self._guarded_move(i, k, position, np.asarray(target, dtype=float))
+                self.frame(i)  # the kinematic carry to this waypoint
             states.append(self.observe(i))
         released_at = position.copy()
         steps = self._settle(i, k)
@@ -467,13 +469,13 @@ class ObjectPacking(TaskEnv):
 
     def _settle(self, i: int, k: int) -> int:
         """Release cube k and step the physics until its island sleeps (at most MAX_SETTLE_STEPS); return the steps."""
-        model, data = self.models[i], self.datas[i]
+        data = self.datas[i]
         self._set_active(i, k, True, falling=True)
         d = self.layout.dofs[k]
         data.qvel[d:d + 6] = -0.0  # zero velocity; the bytes of -0.0 also wake its island
         tree = self.layout.trees[k]
         for step in range(1, MAX_SETTLE_STEPS + 1):
-            mujoco.mj_step(model, data)
+            self.physics_step(i)
             if step >= MIN_SETTLE_STEPS and data.tree_asleep[tree] >= 0:
                 return step
         return MAX_SETTLE_STEPS

@@ -68,6 +68,7 @@ class Reach2D(TaskEnv):
         data.qvel[:] = 0.0
         data.ctrl[:] = self.scenarios[i]["start"]
         mujoco.mj_forward(self.models[i], data)
+        self.frame(i)
 
     def observe(self, i: int) -> np.ndarray:
         return self.datas[i].qpos[:2].copy()
