@@ -51,7 +51,9 @@ from tensordict.nn import TensorDictModuleBase
 
 from ccdp import keys
 from ccdp.data import load_demos, record_demos, save_demos
-from ccdp.evaluation import (build_policy, collect_episodes, episode_metrics, load_run, make_eval_env, write_json)
+from ccdp.evaluation import collect_episodes, episode_metrics, make_eval_env, policy_seed
+from ccdp.run import build_policy, load_run
+from ccdp.training import write_json
 from ccdp.recipe import load_recipe
 from ccdp.tasks import task_info
 from ccdp.training import Normalizers, train_run
@@ -200,15 +202,15 @@ def attempt_records(batch: TensorDict, normalizers: Normalizers, demo_chunks: to
 
 
 def evaluate_variant(variant: Variant, run: Path | None, oracle_run: Path, episodes: int, seed: int,
-                     demos: TensorDict, radius: float) -> dict:
-    """One seeded evaluation of ``episodes`` scenarios (one batch, the seeds of ``ccdp eval``)."""
+                     demos: TensorDict, radius: float, split: str = "val") -> dict:
+    """One seeded evaluation of episodes 0 … ``episodes``-1 of ``split`` (one batch, the streams of ``ccdp eval``)."""
     reference = load_run(oracle_run)  # the env settings, the normalizers and the one δ_z of the repeat measure
     measure = reference.recipe
     delta_z = float(measure.failures["delta_z"])
-    chunk_seed = seed * 7919
+    chunk_seed = policy_seed(seed, split)
     trained = load_run(run) if run is not None else None
     recipe = trained.recipe if trained is not None else measure
-    env = make_eval_env(recipe, episodes, seed=chunk_seed)
+    env = make_eval_env(recipe, episodes, seed=seed, split=split)
     if trained is None:
         normalizers = reference.normalizers
         policy = OraclePolicy(demos[keys.ACTION_CHUNK], normalizers.key_feature, delta_z,
@@ -224,7 +226,8 @@ def evaluate_variant(variant: Variant, run: Path | None, oracle_run: Path, episo
     cpu = time.process_time() - start
     env.close()
     recipe.cfg["failures"]["delta_z"] = delta_z
-    m = episode_metrics(batch, recipe, normalizers, "action")
+    per_episode = episode_metrics(batch, delta_z, normalizers.key_feature, "action")
+    m = {k: v.sum() for k, v in per_episode.items()} | {k: per_episode[k] for k in ("success", "attempts")}
     rec = attempt_records(batch, normalizers, demos[keys.ACTION_CHUNK], delta_z, radius)
     after = rec["n_before"] > 0
     assert int(m["repeats"]) == int((rec["near"] & after).sum()), "repeat counts disagree"
@@ -329,6 +332,8 @@ def main(argv=None) -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="training seeds (train.seed)")
     parser.add_argument("--episodes", type=int, default=100, help="evaluation scenarios per seed")
     parser.add_argument("--eval-seed", type=int, default=0, help="the evaluation seed (same scenarios for all)")
+    parser.add_argument("--split", choices=["val", "test"], default="val",
+                        help="scenario split (default val: a sweep chooses settings, so it never looks at test)")
     parser.add_argument("--demo-episodes", type=int, default=None, help="default: the ccdp recipe's demos.episodes")
     parser.add_argument("--demo-seed", type=int, default=0)
     parser.add_argument("--out", default="runs/av_bench", help="folder for demos, trained runs and results")
@@ -368,7 +373,7 @@ def main(argv=None) -> None:
         oracle_run = runs.get("sep_d0.3") or next(iter(runs.values()))
         for variant in variants:
             r = evaluate_variant(variant, runs.get(variant.training), oracle_run, args.episodes, args.eval_seed,
-                                 demos, args.support_radius)
+                                 demos, args.support_radius, split=args.split)
             r["train_seed"] = seed
             results.append(r)
             print(f"seed {seed}: {variant.name:<20} success {r['success_rate']:.2f} "

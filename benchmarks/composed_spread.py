@@ -23,7 +23,7 @@ import torch
 from tensordict import TensorDict
 
 from ccdp import keys
-from ccdp.evaluation import build_policy, load_run
+from ccdp.run import build_policy, load_run
 from ccdp.tasks import make_env, task_info
 
 
@@ -47,7 +47,7 @@ def main(argv=None) -> None:
     policy = build_policy(run, seed=0)
     low, high = (torch.as_tensor(b, dtype=torch.float32) for b in task_info(run.recipe.task).action_bounds)
     L, M = run.recipe.horizon.predict, args.samples
-    first = make_env(run.recipe.task, batch_size=M, seed=args.seed).reset()
+    first = make_env(run.recipe.task, batch_size=M, seed=args.seed, split="val").reset()
     g = torch.Generator().manual_seed(args.seed)
     print(f"{args.run}: {policy.eps.formula()}")
     print(f"{'N':>3} | {'near':>6} {'uniform':>8} | spread per action dimension")
@@ -56,7 +56,8 @@ def main(argv=None) -> None:
         failed = low + (high - low) * torch.rand(M, width, L, low.numel(), generator=g)  # raw chunks
         mask = torch.zeros(M, width, dtype=torch.bool)
         mask[:, :n] = True
-        features = run.normalizers.key_feature.normalize(failed.reshape(M * width, -1)).reshape(M, width, -1)
+        # as FailureMemory records them: raw key features (env units); each expert normalizes its own conditions
+        features = failed.reshape(M, width, -1)
         td = TensorDict({keys.FAILURE_FEATURES: features, keys.FAILURE_MASK: mask}, batch_size=[M])
         for key in policy.in_keys:
             if key not in (keys.FAILURE_FEATURES, keys.FAILURE_MASK):

@@ -4,8 +4,14 @@ Bad input (a :class:`~ccdp.errors.CCDPError`) is reported as one line,
 ``error: <message>``, on stderr with exit status 2; argparse usage errors exit
 2 too, Ctrl-C exits 130. Any other exception is a bug and keeps its traceback.
 
-Only ``recipe check`` and ``tasks`` live here; the other commands are handlers
-``module:function`` imported when they run, so that ``ccdp --help`` stays fast.
+The handlers are the command-line glue only: they check every flag (numbers as strictly as recipe
+numbers, :mod:`ccdp.config.checks`) and every target on disk *before the first write*, then call the
+library (``record_demos``/``save_demos``, ``train_run``, ``evaluate``, ``run_recipe``, ``reproduce``), which
+knows nothing of argparse. Heavy modules are imported inside the handlers so that ``ccdp --help`` stays fast.
+
+Files on disk: a target that exists is refused without ``--overwrite``; ``--overwrite`` replaces a run
+whole (built in a fresh sibling directory, then renamed into place); nothing writes over a run's own files
+(``recipe.yaml``, ``experts/``, ``demos/``, ...) from outside.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ import importlib
 import sys
 import warnings
 from collections.abc import Sequence
+from pathlib import Path
 
 from ccdp.errors import CCDPError
 
@@ -39,12 +46,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     demos = commands.add_parser("demos", help="record scripted, successful demonstrations of a task",
                                 description="Run the task's scripted demonstrator and save the demonstrations "
-                                            "(a TensorDict memmap) to DIR.")
-    demos.add_argument("task", metavar="TASK", help="a registered task (see 'ccdp tasks')")
-    demos.add_argument("--episodes", type=int, required=True, metavar="N", help="number of demonstrations")
-    demos.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the scenarios (default 0)")
+                                            "(a TensorDict memmap) to DIR: of TASK, or with the task, horizon, "
+                                            "episodes and seed of --recipe.")
+    demos.add_argument("task", metavar="TASK", nargs="?", help="a registered task (see 'ccdp tasks')")
+    demos.add_argument("--recipe", metavar="RECIPE", help="take task, horizon, demos.episodes and seed from a recipe")
+    demos.add_argument("--episodes", metavar="N", help="number of demonstrations (default with --recipe: "
+                                                       "its demos.episodes)")
+    demos.add_argument("--seed", metavar="S", help="seed of the scenarios (default: the recipe's seed, else 0)")
     demos.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    demos.set_defaults(handler="ccdp.data:cli_demos")
+    demos.add_argument("--overwrite", action="store_true", help="replace a dataset already in DIR")
+    _add_set(demos)
+    _add_quick(demos)
+    demos.set_defaults(handler=cli_demos)
 
     train = commands.add_parser("train", help="train every expert of a recipe",
                                 description="Train every expert the recipe declares (synthesizing recovery data "
@@ -52,43 +65,50 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("recipe", metavar="RECIPE", help="recipe YAML file")
     train.add_argument("--out", required=True, metavar="RUN", help="run folder (checkpoints, logs, resolved recipe)")
     _add_set(train)
-    train.add_argument("--resume", action="store_true", help="continue an interrupted run, keeping finished experts")
+    train.add_argument("--resume", action="store_true",
+                       help="continue a run: keep the experts the recipe leaves unchanged, retrain the others")
+    train.add_argument("--overwrite", action="store_true", help="replace a run already in RUN, whole")
     _add_quick(train)
-    train.add_argument("--demos", metavar="DIR", help="demonstrations to train on (default: recorded into RUN)")
-    train.set_defaults(handler="ccdp.training:cli_train")
+    train.add_argument("--demos", metavar="DIR",
+                       help="demonstrations to train on (default: RUN/demos, recorded there from the recipe if absent)")
+    train.set_defaults(handler=cli_train)
 
     evaluate = commands.add_parser("eval", help="seeded evaluation of a trained run",
                                    description="Roll out N seeded scenarios with a trained run and write the "
                                                "results JSON.")
     evaluate.add_argument("run", metavar="RUN", help="run folder written by 'ccdp train'")
-    evaluate.add_argument("--episodes", type=int, required=True, metavar="N", help="number of scenarios")
-    evaluate.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the scenarios (default 0)")
-    evaluate.add_argument("--out", required=True, metavar="FILE.json", help="results JSON")
-    evaluate.add_argument("--batch-size", type=int, metavar="B", help="scenes stepped at once (default: recipe)")
-    evaluate.set_defaults(handler="ccdp.evaluation:cli_eval")
+    evaluate.add_argument("--episodes", required=True, metavar="N", help="number of scenarios")
+    evaluate.add_argument("--seed", default="0", metavar="S", help="seed of the scenarios (default 0)")
+    evaluate.add_argument("--out", required=True, metavar="FILE.json", help="results JSON (not one of RUN's own files)")
+    evaluate.add_argument("--batch-size", metavar="B", help="scenes stepped at once (default: recipe)")
+    evaluate.add_argument("--split", default="test", metavar="test|val",
+                          help="scenario stream: test (default, for reported numbers) or val (for tuning)")
+    evaluate.add_argument("--overwrite", action="store_true", help="replace an existing FILE.json")
+    evaluate.set_defaults(handler=cli_eval)
 
     run = commands.add_parser("run", help="demos + train + eval in one go",
                               description="Record demonstrations, train the recipe's experts and evaluate them.")
     run.add_argument("recipe", metavar="RECIPE", help="recipe YAML file")
     run.add_argument("--out", required=True, metavar="RUN", help="run folder")
     _add_quick(run)
-    run.add_argument("--seed", type=int, metavar="S", help="override the recipe's seed")
-    run.add_argument("--overwrite", action="store_true", help="replace a run already trained in RUN")
+    run.add_argument("--seed", metavar="S", help="override the recipe's seed")
+    run.add_argument("--overwrite", action="store_true", help="replace a run already in RUN, whole")
     _add_set(run)
-    run.set_defaults(handler="ccdp.evaluation:cli_run")
+    run.set_defaults(handler=cli_run)
 
     reproduce = commands.add_parser("reproduce", help="the paper's experiments: table and figures",
                                     description="Run every task x method of the paper and write results.csv, "
                                                 "results.md and the figures into DIR.")
     reproduce.add_argument("--out", required=True, metavar="DIR", help="output folder")
     _add_quick(reproduce)
-    reproduce.add_argument("--tasks", type=_comma_list, metavar="a,b", help="tasks to run (default: all)")
-    reproduce.add_argument("--methods", type=_comma_list, default=["dp", "dp_star", "ccdp"], metavar="dp,dp_star,ccdp",
+    reproduce.add_argument("--tasks", metavar="a,b", help="tasks to run (default: all)")
+    reproduce.add_argument("--methods", default="dp,dp_star,ccdp", metavar="dp,dp_star,ccdp",
                            help="methods to run (default: dp,dp_star,ccdp)")
-    reproduce.add_argument("--seed", type=int, default=0, metavar="S", help="seed (default 0)")
+    reproduce.add_argument("--seed", default="0", metavar="S", help="seed (default 0)")
+    reproduce.add_argument("--train-seeds", metavar="0,1,2", help="training seeds: mean ± std over them")
     reproduce.add_argument("--overwrite", action="store_true", help="replace runs already trained under DIR")
     reproduce.add_argument("--recipes", metavar="DIR", help="recipes folder (default: the repository's recipes/)")
-    reproduce.set_defaults(handler="ccdp.reproduce:cli_reproduce")
+    reproduce.set_defaults(handler=cli_reproduce)
 
     recipe = commands.add_parser("recipe", help="recipe tools ('ccdp recipe check RECIPE')",
                                  description="Recipe tools.")
@@ -111,17 +131,19 @@ def build_parser() -> argparse.ArgumentParser:
                                              "to a PNG file, at reset or after one demonstrator chunk.")
     render.add_argument("task", metavar="TASK", help="a registered task (see 'ccdp tasks')")
     render.add_argument("--out", required=True, metavar="FILE.png", help="output picture")
-    render.add_argument("--seed", type=int, default=0, metavar="S", help="scenario seed (default 0)")
+    render.add_argument("--seed", default="0", metavar="S", help="scenario seed (default 0)")
     render.add_argument("--after-demo", action="store_true",
                         help="render after the scripted demonstrator executed one chunk")
-    render.set_defaults(handler="ccdp.tasks.render:cli_render")
+    render.set_defaults(handler=cli_render)
     return parser
 
 
-def _comma_list(value: str) -> list[str]:
-    items = [item.strip() for item in value.split(",") if item.strip()]
-    if not items:
-        raise argparse.ArgumentTypeError("expected a comma-separated list")
+def _comma_list(value: str | None, flag: str) -> list[str] | None:
+    if value is None:
+        return None
+    items = [item.strip() for item in value.split(",")]
+    if not items or any(not item for item in items):
+        raise CCDPError(f"{flag}: must be a comma-separated list of names, got {value!r}")
     return items
 
 
@@ -170,6 +192,183 @@ def cli_tasks(args: argparse.Namespace) -> int:
     print("expert types")
     for kind in registered_experts():
         print(f"  {kind}")
+    return 0
+
+
+# ------------------------------------------------------------------- targets on disk
+def _is_run(path: Path) -> bool:
+    return (path / "recipe.yaml").is_file() and ((path / "experts").is_dir() or (path / "TRAINED").exists())
+
+
+def _check_not_run_own(path: Path, flag: str) -> None:
+    """Refuse ``path`` if it is one of a run's own files (or under one): RUN/results.json or a new file is fine."""
+    from ccdp.run import RUN_OWN
+
+    resolved = path.resolve()
+    for parent in resolved.parents:
+        if _is_run(parent):
+            entry = resolved.relative_to(parent).parts[0]
+            if entry in RUN_OWN:
+                raise CCDPError(f"{flag} {path}: is the run {parent}'s own {entry!r}; write elsewhere "
+                                "(its results.json or a new file)")
+            return
+
+
+def _check_target(path: Path, flag: str, overwrite: bool, *, what: str, allow: Sequence[str] = ()) -> bool:
+    """Refuse writing to ``path`` before anything is written: a run's own file, or an existing target without
+    ``--overwrite``. Returns whether ``path`` holds something (a non-empty folder or a file). ``allow``: entries
+    a folder may hold and still count as empty (a run folder holding only ``demos/``)."""
+    _check_not_run_own(path, flag)
+    if not path.exists():
+        return False
+    if path.is_dir():
+        entries = [p.name for p in path.iterdir()]
+        if not entries or set(entries) <= set(allow):
+            return False
+    if not overwrite:
+        raise CCDPError(f"{flag} {path}: already holds {what}; pass --overwrite to replace it (or choose another {flag})")
+    return True
+
+
+def _int(value, flag: str, minimum: int | None = None) -> int | None:
+    from ccdp.config.checks import cli_int
+
+    return None if value is None else cli_int(value, flag, minimum)
+
+
+# ------------------------------------------------------------------ commands (glue over the library)
+def cli_demos(args: argparse.Namespace) -> int:
+    from ccdp.data import record_demos, save_demos
+
+    if (args.task is None) == (args.recipe is None):
+        raise CCDPError("demos: give a TASK or --recipe RECIPE (one of the two)")
+    episodes, seed = _int(args.episodes, "--episodes", 1), _int(args.seed, "--seed", 0)
+    if args.task is None:
+        from ccdp.recipe import load_recipe
+
+        recipe = load_recipe(args.recipe, overrides=args.set, quick=args.quick)
+        task, horizon = recipe.task, recipe.horizon.as_dict()
+        episodes = int(recipe.demos["episodes"]) if episodes is None else episodes
+        seed = recipe.seed if seed is None else seed
+    else:
+        from ccdp.tasks import registered_tasks
+
+        if args.set or args.quick:
+            raise CCDPError("--set/--quick: only with --recipe")
+        if args.task not in registered_tasks():
+            raise CCDPError(f"unknown task '{args.task}' (registered: {', '.join(registered_tasks())})")
+        if episodes is None:
+            raise CCDPError("--episodes: is required with TASK")
+        task, horizon, seed = args.task, {}, 0 if seed is None else seed
+    out = Path(args.out)
+    if out.resolve().is_dir() and _is_run(out.resolve()):
+        raise CCDPError(f"--out {out}: is a trained run, not a dataset folder")
+    _check_target(out, "--out", args.overwrite, what="a dataset")
+    data, meta = record_demos(task, episodes, seed, **horizon)
+    save_demos(data, meta, out)
+    print(f"{meta['episodes']} demonstrations of {task} ({meta['rows']} decisions) -> {out}")
+    return 0
+
+
+def _recipe_demos(recipe, progress: bool = True):
+    from ccdp.data import record_demos
+
+    h = recipe.horizon
+    return record_demos(recipe.task, int(recipe.demos["episodes"]), recipe.seed, history=h.history,
+                        predict=h.predict, execute=h.execute, progress=progress)
+
+
+def cli_train(args: argparse.Namespace) -> int:
+    from ccdp.data import load_demos, save_demos
+    from ccdp.recipe import load_recipe
+    from ccdp.training import build_networks, plan_training, replace_whole, train_run, typed_experts
+
+    if args.resume and args.overwrite:
+        raise CCDPError("--resume and --overwrite: give one of the two")
+    recipe = load_recipe(args.recipe, overrides=args.set, quick=args.quick)
+    run = Path(args.out)
+    own_demos = args.demos is None
+    holds = _check_target(run, "--out", args.overwrite or args.resume, what="a run (pass --resume to continue it)",
+                          allow=("demos",))
+    recorded = own_demos and not (run / "demos").exists()
+    if recorded:  # RUN/demos, recorded from the recipe (as `ccdp run` does); written with the run
+        demos, meta = _recipe_demos(recipe)
+    else:
+        demos, meta = load_demos(run / "demos" if own_demos else Path(args.demos), horizon=recipe.horizon.as_dict(),
+                                 task=recipe.task)
+    if args.resume:
+        plan_training(recipe, run, demos, resume=True, experts=build_networks(recipe))  # refuses before any write
+
+    def build(target: Path) -> None:
+        if own_demos and (recorded or target != run):
+            save_demos(demos, meta, target / "demos")
+        train_run(recipe, target, demos, resume=args.resume)
+
+    if holds and args.overwrite:
+        replace_whole(run, build)
+    else:
+        build(run)
+    print(f"trained {len(typed_experts(recipe))} network(s) -> {run}")
+    return 0
+
+
+def cli_eval(args: argparse.Namespace) -> int:
+    from ccdp.evaluation import evaluate, summary_line
+    from ccdp.run import load_run
+    from ccdp.training import write_json
+
+    episodes, seed = _int(args.episodes, "--episodes", 1), _int(args.seed, "--seed", 0)
+    batch_size = _int(args.batch_size, "--batch-size", 1)
+    if args.split not in ("test", "val"):
+        raise CCDPError(f"--split: must be test or val, got {args.split!r}")
+    out = Path(args.out)
+    if out.is_dir():
+        raise CCDPError(f"--out {out}: is a folder; give a FILE.json")
+    _check_target(out, "--out", args.overwrite, what="a file")
+    run = load_run(args.run)
+    result = evaluate(run, episodes, seed, batch_size=batch_size, split=args.split)
+    write_json(result, out)
+    print(summary_line(result))
+    print(f"-> {out}")
+    return 0
+
+
+def cli_run(args: argparse.Namespace) -> int:
+    from ccdp.evaluation import run_recipe, summary_line
+    from ccdp.recipe import load_recipe
+
+    seed = _int(args.seed, "--seed", 0)
+    overrides = list(args.set) + ([f"seed={seed}"] if seed is not None else [])
+    recipe = load_recipe(args.recipe, overrides=overrides, quick=args.quick)
+    out = Path(args.out)
+    _check_target(out, "--out", args.overwrite, what="a run")
+    result = run_recipe(recipe, out, overwrite=args.overwrite)
+    print(summary_line(result))
+    print(f"-> {out / 'results.json'}")
+    return 0
+
+
+def cli_render(args: argparse.Namespace) -> int:
+    from ccdp.tasks.render import cli_render as render
+
+    args.seed = _int(args.seed, "--seed", 0)
+    _check_not_run_own(Path(args.out), "--out")
+    return render(args)
+
+
+def cli_reproduce(args: argparse.Namespace) -> int:
+    from ccdp.config.checks import cli_int_list
+    from ccdp.reproduce import reproduce
+
+    seed = _int(args.seed, "--seed", 0)
+    options = {}
+    if args.train_seeds is not None:
+        options["train_seeds"] = cli_int_list(args.train_seeds, "--train-seeds", minimum=0)
+    tasks, methods = _comma_list(args.tasks, "--tasks"), _comma_list(args.methods, "--methods")
+    _check_not_run_own(Path(args.out), "--out")
+    reproduce(args.out, tasks=tasks, methods=methods, quick=args.quick, seed=seed, recipes=args.recipes,
+              overwrite=args.overwrite, **options)
+    print(f"-> {Path(args.out) / 'results.md'}")
     return 0
 
 

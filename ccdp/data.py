@@ -7,7 +7,14 @@ one row per decision (one predicted chunk) of a successful demonstration:
 - ``action_chunk`` [M, L, d_a] (env units): the chunk the demonstrator predicted;
 - ``mode`` [M]: the demonstrator's mode label (goal, mechanism, ...);
 - ``final_state`` [M, d_f]: the state the attempt reached;
-- ``episode`` [M]: which demonstration the row belongs to.
+- ``episode`` [M]: which demonstration the row belongs to;
+- ``scenario`` (nested) [M, ...]: the hidden parameters of the row's episode
+  (button position, mechanism, blocked goals, ...; ``TaskEnv.scenario_record``).
+
+Demonstrations come from the ``demo`` scenario stream (``ccdp.tasks.base.SPLITS``):
+episode *e* of a dataset with seed *s* is scenario (task, demo, s, e), so the
+validation and test scenarios that evaluation draws are other streams, and the
+dataset does not depend on the recording batch size.
 """
 
 from __future__ import annotations
@@ -19,6 +26,7 @@ import tempfile
 import zlib
 from pathlib import Path
 
+import numpy as np
 import torch
 from tensordict import TensorDict
 from tqdm.auto import tqdm
@@ -29,7 +37,7 @@ from ccdp.tasks import ScriptedDemonstrator, make_env, task_class
 
 EPISODE = "episode"
 META = "meta.json"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: scenario streams per split, the `scenario` key
 
 
 def record_demos(task: str, episodes: int, seed: int = 0, *, history: int | None = None,
@@ -43,13 +51,17 @@ def record_demos(task: str, episodes: int, seed: int = 0, *, history: int | None
     rows: list[TensorDict] = []
     kept = dropped = 0
     bar = tqdm(total=episodes, desc=f"demos {task}", unit="ep", disable=None if progress else True)
-    chunk_seed = seed
+    first_episode = 0
     while kept < episodes:
         B = min(batch_size, episodes - kept)
-        env = make_env(task, batch_size=B, seed=chunk_seed, history=H, predict=L, execute=p, **cls.demo_args)
-        chunk_seed += 1_000_003  # a fresh, reproducible scenario stream per batch
+        env = make_env(task, batch_size=B, seed=seed, split="demo", first_episode=first_episode,
+                       history=H, predict=L, execute=p, **cls.demo_args)
+        first_episode += B
         demo = ScriptedDemonstrator(env)
         td = env.reset()
+        scenario = TensorDict({k: torch.as_tensor(np.stack(v), dtype=torch.float32) for k, v in
+                               _stack_records([env.scenario_record(s) for s in env.scenarios]).items()},
+                              batch_size=[B])
         alive = torch.ones(B, dtype=torch.bool)
         steps: list[TensorDict] = []
         success = torch.zeros(B, dtype=torch.bool)
@@ -64,6 +76,7 @@ def record_demos(task: str, episodes: int, seed: int = 0, *, history: int | None
                 keys.FINAL_STATE: nxt[keys.FINAL_STATE],
                 "alive": alive.clone(),
                 EPISODE: torch.arange(B) + kept,
+                keys.SCENARIO: scenario,
             }, batch_size=[B])
             if H:
                 record[keys.HISTORY] = td[keys.HISTORY]
@@ -86,10 +99,14 @@ def record_demos(task: str, episodes: int, seed: int = 0, *, history: int | None
         bar.update(len(ok_eps))
     bar.close()
     data = torch.cat(rows)
-    meta = {"format": FORMAT_VERSION, "task": task, "episodes": episodes, "seed": seed,
+    meta = {"format": FORMAT_VERSION, "task": task, "episodes": episodes, "seed": seed, "split": "demo",
             "horizon": {"history": H, "predict": L, "execute": p}, "rows": data.batch_size[0],
             "dropped_unsuccessful": dropped, "action_dim": cls.action_dim, "obs_dim": cls.obs_dim}
     return data, meta
+
+
+def _stack_records(records: list[dict]) -> dict[str, list]:
+    return {k: [r[k] for r in records] for k in records[0]}
 
 
 def save_demos(data: TensorDict, meta: dict, out: str | Path) -> Path:
@@ -143,7 +160,12 @@ def load_demos(path: str | Path, horizon: dict | None = None, task: str | None =
 
 def checksums(data: TensorDict) -> dict[str, int]:
     """crc32 of every tensor's bytes: a truncated or overwritten memmap file does not load silently."""
-    return {key: zlib.crc32(data[key].contiguous().numpy().tobytes()) for key in sorted(data.keys())}
+    names = sorted(data.keys(include_nested=True, leaves_only=True), key=str)
+    return {_key_name(key): zlib.crc32(data[key].contiguous().numpy().tobytes()) for key in names}
+
+
+def _key_name(key) -> str:
+    return key if isinstance(key, str) else ".".join(key)
 
 
 def _validate(path: Path, data: TensorDict, meta: dict) -> None:
@@ -157,17 +179,10 @@ def _validate(path: Path, data: TensorDict, meta: dict) -> None:
             raise DataError(f"{path}: missing '{key}'")
         if tuple(data[key].shape) != shape:
             raise DataError(f"{path}: '{key}' has shape {tuple(data[key].shape)}, expected {shape}")
+    actual = checksums(data)
     for key, expected_crc in meta.get("checksums", {}).items():
-        if key not in data.keys() or checksums(data.select(key))[key] != expected_crc:
+        if actual.get(key) != expected_crc:
             raise DataError(f"{path}: corrupt or truncated dataset ('{key}' does not match its checksum)")
     for key in (keys.OBSERVATION, keys.ACTION_CHUNK):
         if not torch.isfinite(data[key]).all():
             raise DataError(f"{path}: '{key}' holds non-finite values")
-
-
-def cli_demos(args) -> int:
-    data, meta = record_demos(args.task, args.episodes, args.seed, history=getattr(args, "history", None),
-                              predict=getattr(args, "predict", None), execute=getattr(args, "execute", None))
-    out = save_demos(data, meta, args.out)
-    print(f"{meta['episodes']} demonstrations of {args.task} ({meta['rows']} decisions) -> {out}")
-    return 0

@@ -24,8 +24,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from pathlib import Path
 
+import numpy as np
 import torch
 from tensordict import TensorDict
 from torchrl.collectors import Collector
@@ -33,90 +35,35 @@ from torchrl.envs import TransformedEnv
 from tqdm.auto import tqdm
 
 from ccdp import keys
-from ccdp.composers import compose
-from ccdp.diffusion import build_sampler, build_schedule
-from ccdp.errors import CCDPError, CheckpointError
-from ccdp.experts import Expert
+from ccdp.errors import CCDPError
+from ccdp.experts import Normalizer
 from ccdp.failures import FailureMemory, key_feature
 from ccdp.policy import CCDPPolicy
 from ccdp.recipe import Recipe, load_recipe
-from ccdp.regions import RegionSelector, num_regions
+from ccdp.run import TrainedRun, build_policy, failure_feature_dim, load_run
 from ccdp.tasks import make_env, task_info
-from ccdp.training import (Normalizers, build_networks, load_expert_weights, load_normalizers, normalized_feature,
-                           typed_experts, write_json)
+from ccdp.tasks.base import SPLITS
+from ccdp.training import normalized_feature, write_json
 
 
-@dataclasses.dataclass
-class TrainedRun:
-    """A run directory, loaded: the resolved recipe, its experts (weights loaded) and normalizers."""
-
-    path: Path
-    recipe: Recipe
-    experts: dict[str, Expert]
-    normalizers: Normalizers
-
-
-def load_run(path: str | Path) -> TrainedRun:
-    path = Path(path)
-    if not (path / "recipe.yaml").is_file():
-        raise CheckpointError(f"{path}: not a ccdp run directory (no recipe.yaml); train one with `ccdp train`")
-    recipe = load_recipe(path / "recipe.yaml")
-    if not (path / "TRAINED").exists():
-        raise CheckpointError(f"{path}: training did not finish; continue it with `ccdp train ... --resume`")
-    experts = build_networks(recipe)
-    for name in typed_experts(recipe):
-        load_expert_weights(path, name, experts[name])
-    return TrainedRun(path, recipe, experts, load_normalizers(path, recipe))
-
-
-def failure_feature_dim(recipe: Recipe) -> int:
-    info = task_info(recipe.task)
-    if recipe.failures["feature"] == "region":
-        return num_regions(recipe.selector, info.num_modes)
-    return info.key_feature_dims(recipe.horizon.predict)[recipe.failures["feature"]]
-
-
-def build_policy(run: TrainedRun, seed: int = 0) -> CCDPPolicy:
-    recipe = run.recipe
-    info = task_info(recipe.task)
-    schedule = build_schedule(recipe.diffusion)
-    eps = compose(recipe.graph, run.experts, num_train_steps=schedule.num_steps)
-    selector = None
-    if recipe.selector:
-        selector = RegionSelector(num_regions(recipe.selector, info.num_modes), mode=recipe.selector["mode"],
-                                  frequencies=_region_frequencies(run))
-    low, high = info.action_bounds
-    return CCDPPolicy(eps, build_sampler(recipe.sampler, schedule), run.normalizers.action,
-                      predict=recipe.horizon.predict, execute=recipe.horizon.execute,
-                      action_low=low, action_high=high, selector=selector, seed=seed)
-
-
-def _region_frequencies(run: TrainedRun) -> torch.Tensor | None:
-    """The demonstrated region shares written by training (``RUN/regions.json``); needed by ``mode: frequency``."""
-    path = run.path / "regions.json"
-    if not path.exists():
-        if run.recipe.selector["mode"] == "frequency":
-            raise CheckpointError(f"{path}: missing; selector.mode 'frequency' needs the region shares that "
-                                  "training writes (retrain the run)")
-        return None
-    try:
-        return torch.tensor(json.loads(path.read_text())["frequencies"])
-    except (ValueError, KeyError, TypeError) as e:
-        raise CheckpointError(f"{path}: unreadable region shares ({e}); retrain the run") from None
-
-
-def make_eval_env(recipe: Recipe, batch_size: int, seed: int) -> TransformedEnv:
+def make_eval_env(recipe: Recipe, batch_size: int, seed: int, split: str = "test",
+                  first_episode: int = 0) -> TransformedEnv:
+    """The task env (episodes ``first_episode`` … of the ``split`` stream) under the recipe's failure memory."""
     h = recipe.horizon
-    env = make_env(recipe.task, batch_size=batch_size, seed=seed, history=h.history, predict=h.predict,
-                   execute=h.execute, max_attempts=recipe.eval["max_attempts"], **recipe.task_args)
+    env = make_env(recipe.task, batch_size=batch_size, seed=seed, split=split, first_episode=first_episode,
+                   history=h.history, predict=h.predict, execute=h.execute,
+                   max_attempts=recipe.eval["max_attempts"], **recipe.task_args)
     return TransformedEnv(env, FailureMemory(recipe.failures["feature"], failure_feature_dim(recipe),
-                                             recipe.failures["max_failures"]))
+                                             recipe.failures["max_failures"], records=env.memory_records))
 
 
 def collect_episodes(env: TransformedEnv, policy: CCDPPolicy, max_steps: int) -> TensorDict:
     """``B × max_steps`` frames from a real TorchRL collector -> [B, max_steps]."""
     B = env.batch_size[0]
     collector = Collector(env, policy, frames_per_batch=B * max_steps, total_frames=B * max_steps)
+    # building the collector runs the policy once on a reset tensordict (to learn its outputs); restart the
+    # noise streams so every episode's noise is that of a plain env.rollout
+    policy.reseed(policy.seed)
     try:
         batch = next(iter(collector))
     finally:
@@ -124,81 +71,139 @@ def collect_episodes(env: TransformedEnv, policy: CCDPPolicy, max_steps: int) ->
     return batch
 
 
-def episode_metrics(batch: TensorDict, recipe: Recipe, normalizers: Normalizers, demos_feature: str = "action"):
-    """Per-episode numbers from the first episode of every env in ``batch`` [B, T]."""
+def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> list[float] | None:
+    """The Wilson score interval of a proportion (95 % by default); None without trials."""
+    if trials <= 0:
+        return None
+    p = successes / trials
+    denom = 1 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denom
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
+    return [max(0.0, centre - half), min(1.0, centre + half)]
+
+
+def episode_metrics(batch: TensorDict, delta_z: float, key_feature_normalizer: Normalizer | None,
+                    feature: str = "action", implicit_scope: str = "attempt") -> dict[str, torch.Tensor]:
+    """Per-episode numbers from the first episode of every env in ``batch`` [B, T] (a collector's output).
+
+    Returns tensors [B]: ``success``, ``attempts``, ``subgoals``, ``after_failure`` (attempts made after
+    at least one recorded failure), ``repeats`` (those within ``delta_z`` of a recorded failure, squared
+    distance of the key feature ``feature``, normalized by ``key_feature_normalizer`` when given),
+    ``implicit_counted`` / ``implicit_ok`` (attempts the implicit objective judges / respected, or for
+    ``implicit_scope="episode"`` 0/1 per episode: judged at all / every judged attempt respected),
+    ``diverged`` and ``clipped_steps``.
+    """
     B, T = batch.batch_size
     nxt = batch["next"]
-    done = nxt["done"].reshape(B, T)
+    flag = lambda td, key: td[key].reshape(B, T).bool()  # noqa: E731
+    done = flag(nxt, "done")
     first_done = torch.where(done.any(1), done.float().argmax(1), torch.full((B,), T - 1))
-    steps = torch.arange(T).expand(B, T)
-    in_episode = steps <= first_done.unsqueeze(1)
+    in_episode = torch.arange(T).expand(B, T) <= first_done.unsqueeze(1)
     attempt = nxt[keys.ATTEMPT].reshape(B, T)
     previous = torch.cat([torch.zeros(B, 1, dtype=attempt.dtype), attempt[:, :-1]], dim=1)
     is_attempt = in_episode & (attempt > previous)
-    failed = is_attempt & nxt[keys.FAILURE].reshape(B, T)
-    if keys.DIVERGED in batch.keys():
-        failed &= ~batch[keys.DIVERGED].reshape(B, T)
+    diverged = flag(batch, keys.DIVERGED) if keys.DIVERGED in batch.keys() else torch.zeros(B, T, dtype=torch.bool)
+    failed = is_attempt & flag(nxt, keys.FAILURE) & ~diverged
 
-    flat = batch.reshape(-1)
-    z = key_feature(demos_feature)(flat, flat["next"]).reshape(B, T, -1)
-    z = normalizers.key_feature.normalize(z) if z.shape[-1] == normalizers.key_feature.low.shape[-1] else z
+    z = key_feature(feature)(batch.reshape(-1), batch["next"].reshape(-1)).reshape(B, T, -1)
+    if key_feature_normalizer is not None:
+        z = key_feature_normalizer.normalize(z)
     dist = torch.cdist(z, z).square()  # [B, T, T]: attempt j (row) vs earlier failure i (column)
     earlier = torch.tril(torch.ones(T, T, dtype=torch.bool), diagonal=-1)
     recorded = earlier & failed.unsqueeze(1)  # [B, j, i]
     after_failure = is_attempt & recorded.any(-1)
-    repeats = after_failure & ((dist < float(recipe.failures["delta_z"])) & recorded).any(-1)
+    repeats = after_failure & ((dist < float(delta_z)) & recorded).any(-1)
 
+    counted = in_episode & flag(nxt, keys.IMPLICIT_COUNTS) if keys.IMPLICIT_COUNTS in nxt.keys() else is_attempt
+    respected = counted & flag(nxt, keys.IMPLICIT_OK)
+    if implicit_scope == "episode":
+        implicit_counted = counted.any(1).long()
+        implicit_ok = (counted.any(1) & (respected.sum(1) == counted.sum(1))).long()
+    else:
+        implicit_counted, implicit_ok = counted.sum(1), respected.sum(1)
     rows = torch.arange(B)
-    success = nxt[keys.SUCCESS].reshape(B, T)[rows, first_done]
-    attempts = attempt[rows, first_done]
-    implicit = nxt[keys.IMPLICIT_OK].reshape(B, T)
+    clipped = batch[keys.CLIPPED_STEPS].reshape(B, T) if keys.CLIPPED_STEPS in batch.keys() else torch.zeros(B, T)
+    subgoals = nxt[keys.SUBGOALS].reshape(B, T)[rows, first_done] if keys.SUBGOALS in nxt.keys() else None
     return {
-        "success": success, "attempts": attempts, "attempt_steps": is_attempt.sum(),
-        "after_failure": after_failure.sum(), "repeats": repeats.sum(),
-        "implicit_ok": (implicit & is_attempt).sum(),
-        "diverged": (batch[keys.DIVERGED].reshape(B, T) & in_episode).sum() if keys.DIVERGED in batch.keys() else 0,
+        "success": flag(nxt, keys.SUCCESS)[rows, first_done],
+        "attempts": attempt[rows, first_done],
+        "subgoals": subgoals if subgoals is not None else flag(nxt, keys.SUCCESS)[rows, first_done].long(),
+        "after_failure": after_failure.sum(1), "repeats": repeats.sum(1),
+        "implicit_counted": implicit_counted, "implicit_ok": implicit_ok,
+        "diverged": (diverged & in_episode).sum(1), "clipped_steps": (clipped * in_episode).sum(1).long(),
     }
 
 
+def policy_seed(seed: int, split: str) -> int:
+    """The policy's noise seed for a split: val and test episodes of one index draw different noise."""
+    return int(np.random.SeedSequence([int(seed), SPLITS.index(split)]).generate_state(1)[0])
+
+
 def evaluate(run: TrainedRun | str | Path, episodes: int, seed: int = 0, batch_size: int | None = None,
-             progress: bool = True) -> dict:
-    """Roll out ``episodes`` seeded scenarios (in batches) and return the results dict of DESIGN.md §4."""
+             progress: bool = True, split: str = "test") -> dict:
+    """Roll out episodes 0 … ``episodes``-1 of the ``split`` scenario stream; the results dict of DESIGN.md §4, §8.
+
+    Scenario *i* is (task, split, seed, i) and each episode draws its policy noise from its own
+    generator, so the results do not depend on ``batch_size``.
+    """
+    if split not in SPLITS or split == "demo":
+        raise CCDPError(f"--split: must be 'test' or 'val', got {split!r}")
     run = run if isinstance(run, TrainedRun) else load_run(run)
     recipe = run.recipe
     info = task_info(recipe.task)
     B = min(int(batch_size or recipe.eval["batch_size"]), episodes)
     max_steps = int(recipe.eval["max_attempts"]) * int(getattr(info.cls, "chunks_per_attempt", 1))
-    parts = []
-    bar = tqdm(total=episodes, desc=f"eval {recipe.task}", unit="ep", disable=None if progress else True)
-    for c, start in enumerate(range(0, episodes, B)):
+    feature = normalized_feature(recipe)
+    z_normalizer = run.normalizers.key_feature
+    if task_info(recipe.task).key_feature_dims(recipe.horizon.predict).get(feature) != z_normalizer.low.shape[-1]:
+        z_normalizer = None
+    policy = build_policy(run, seed=policy_seed(seed, split))
+    parts, scenarios = [], []
+    bar = tqdm(total=episodes, desc=f"eval {recipe.task} ({split})", unit="ep", disable=None if progress else True)
+    for start in range(0, episodes, B):
         n = min(B, episodes - start)
-        env = make_eval_env(recipe, n, seed=seed * 7919 + c)
-        policy = build_policy(run, seed=seed * 7919 + c)
+        env = make_eval_env(recipe, n, seed=seed, split=split, first_episode=start)
+        policy.reseed(policy_seed(seed, split))
         batch = collect_episodes(env, policy, max_steps)
-        parts.append(episode_metrics(batch, recipe, run.normalizers, normalized_feature(recipe)))
+        parts.append(episode_metrics(batch, float(recipe.failures["delta_z"]), z_normalizer, feature,
+                                     implicit_scope=info.cls.implicit_scope))
+        log = env.base_env.scenario_log
+        scenarios += [{k: v.tolist() for k, v in env.base_env.scenario_record(log[start + i]).items()}
+                      for i in range(n)]
         env.close()
         bar.update(n)
     bar.close()
-    success = torch.cat([p["success"] for p in parts])
-    attempts = torch.cat([p["attempts"] for p in parts])
-    total = lambda k: int(sum(int(p[k]) for p in parts))  # noqa: E731
+    m = {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
+    total = lambda k: int(m[k].sum())  # noqa: E731
+    success, attempts = m["success"], m["attempts"]
     budget = int(recipe.eval["max_attempts"])
-    by_attempt = [float(((attempts <= k) & success).float().mean()) for k in range(1, budget + 1)]
+    has_implicit = info.has_implicit_objective
+    num_subgoals = int(info.cls.num_subgoals)
     return {
         "task": recipe.task,
         "method": recipe.method,
+        "split": split,
         "episodes": episodes,
         "seed": seed,
         "success_rate": float(success.float().mean()),
-        "implicit_objective_rate": (total("implicit_ok") / max(total("attempt_steps"), 1)
-                                    if info.has_implicit_objective else None),
+        "success_ci95": wilson_interval(int(success.sum()), episodes),
+        "implicit_objective_rate": (total("implicit_ok") / max(total("implicit_counted"), 1) if has_implicit
+                                    else None),
+        "implicit_objective_ci95": (wilson_interval(total("implicit_ok"), total("implicit_counted"))
+                                    if has_implicit else None),
+        "implicit_scope": info.cls.implicit_scope if has_implicit else None,
         "mean_attempts": float(attempts.float().mean()),
         "repeat_failure_rate": total("repeats") / max(total("after_failure"), 1),
+        "repeat_failure_ci95": wilson_interval(total("repeats"), total("after_failure")),
         "attempts": attempts.tolist(),
         "successes": success.tolist(),
-        "success_by_attempt": by_attempt,
+        "success_by_attempt": [float(((attempts <= k) & success).float().mean()) for k in range(1, budget + 1)],
+        "success_by_subgoal": ([float((m["subgoals"] >= k).float().mean()) for k in range(1, num_subgoals + 1)]
+                               if num_subgoals > 1 else None),
+        "scenarios": scenarios,
         "diverged_samples": total("diverged"),
-        "repeat_feature": normalized_feature(recipe),
+        "clipped_steps": total("clipped_steps"),
+        "repeat_feature": feature,
         "delta_z": float(recipe.failures["delta_z"]),
         "max_attempts": budget,
         "recipe": recipe_origin(run),
@@ -214,18 +219,10 @@ def recipe_origin(run: TrainedRun) -> str:
 def summary_line(result: dict) -> str:
     implicit = result["implicit_objective_rate"]
     extra = f"  implicit {implicit:.2f}" if implicit is not None else ""
-    return (f"{result['task']:<20} {result['method']:<8} success {result['success_rate']:.2f}  "
+    lo, hi = result["success_ci95"]
+    return (f"{result['task']:<20} {result['method']:<8} success {result['success_rate']:.2f} [{lo:.2f}, {hi:.2f}]  "
             f"attempts {result['mean_attempts']:.2f}  repeat {result['repeat_failure_rate']:.2f}{extra}  "
-            f"({result['episodes']} episodes, seed {result['seed']})")
-
-
-def cli_eval(args) -> int:
-    run = load_run(args.run)
-    result = evaluate(run, args.episodes or run.recipe.eval["episodes"], args.seed, batch_size=args.batch_size)
-    write_json(result, args.out)
-    print(summary_line(result))
-    print(f"-> {args.out}")
-    return 0
+            f"({result['episodes']} {result['split']} episodes, seed {result['seed']})")
 
 
 def check_fresh(out: Path) -> None:
@@ -236,14 +233,24 @@ def check_fresh(out: Path) -> None:
 
 def run_recipe(recipe: Recipe, out: str | Path, *, seed: int | None = None, progress: bool = True,
                overwrite: bool = False) -> dict:
-    """demos + train + eval in one go; writes RUN/demos, the trained run and RUN/results.json."""
-    from ccdp.data import record_demos, save_demos
-    from ccdp.training import train_run
+    """demos + train + eval (test split) in one go; writes RUN/demos, the trained run and RUN/results.json.
+
+    A finished run at ``out`` is refused unless ``overwrite``; then the new run is built in a sibling
+    folder and renamed over the old one whole (nothing of the old run survives, nothing is lost if it fails).
+    """
+    from ccdp.run import replace_whole
 
     out = Path(out)
     if not overwrite:
         check_fresh(out)
-    seed = recipe.seed if seed is None else seed
+    build = lambda target: _run_into(recipe, Path(target), recipe.seed if seed is None else seed, progress)  # noqa: E731
+    return replace_whole(out, build) if overwrite and out.exists() else build(out)
+
+
+def _run_into(recipe: Recipe, out: Path, seed: int, progress: bool) -> dict:
+    from ccdp.data import record_demos, save_demos
+    from ccdp.training import train_run
+
     h = recipe.horizon
     demos, meta = record_demos(recipe.task, int(recipe.demos["episodes"]), seed, history=h.history,
                                predict=h.predict, execute=h.execute, progress=progress)
@@ -252,14 +259,3 @@ def run_recipe(recipe: Recipe, out: str | Path, *, seed: int | None = None, prog
     result = evaluate(out, int(recipe.eval["episodes"]), seed, progress=progress)
     write_json(result, out / "results.json")
     return result
-
-
-def cli_run(args) -> int:
-    overrides = list(args.set or [])
-    if args.seed is not None:
-        overrides.append(f"seed={args.seed}")
-    recipe = load_recipe(args.recipe, overrides=overrides, quick=args.quick)
-    result = run_recipe(recipe, args.out, overwrite=args.overwrite)
-    print(summary_line(result))
-    print(f"-> {Path(args.out) / 'results.json'}")
-    return 0

@@ -145,8 +145,18 @@ class FailureMemory(Transform):
             self.record(failed, z)
         return self._write(next_tensordict)
 
+    def clear(self) -> None:
+        """Forget every recorded entry of every batch row."""
+        self._features = self._mask = None
+
+    def fill(self, td: TensorDictBase) -> TensorDictBase:
+        """Write the memory (sized for ``td``'s batch) into ``td``."""
+        self._ensure(td.batch_size[0])
+        return self._write(td)
+
     def record(self, failed: torch.Tensor, z: torch.Tensor) -> None:
         """Append ``z[b]`` for every ``b`` with ``failed[b]``; a full memory drops its oldest entry."""
+        self._ensure(failed.shape[0])
         full = self._mask.all(dim=1) & failed
         if full.any():  # drop oldest: shift left by one
             self._features[full] = torch.roll(self._features[full], -1, dims=1)

@@ -10,6 +10,15 @@ trigger) and validates everything, so that a bad recipe fails at once with one
 :class:`~ccdp.errors.RecipeError` naming the file and the key path, e.g.
 ``recipes/x.yaml: graph.terms[1].weight: weight must be a finite number, got 'abc'``.
 
+Seeds: the top-level ``seed`` chooses the demonstrations and the evaluation scenarios (``ccdp demos
+--recipe``, ``ccdp run``, ``ccdp eval``); ``train.seed`` (default: ``seed``) seeds every expert's
+initialization (each expert under its own seed derived from it and the expert's name,
+:func:`ccdp.training.expert_seed`), its data order and the recovery-data synthesis — so two training
+seeds on the same demonstrations and scenarios differ in their networks only.
+
+Keys mean what they say: ``train.steps`` replaces ``train.epochs``, so giving both (in one ``train``
+mapping, after ``--quick`` and ``--set``) is an error naming ``train.epochs``.
+
 Units: ``delta_z`` and ``delta_x`` of a recovery data source are thresholds on
 *squared* Euclidean distances, ‖z(a) − z(a^f)‖² > δ_z and ‖x − x^f‖² < δ_x,
 measured in the experts' normalized space (paper §IV-C, DESIGN.md §1).
@@ -24,7 +33,7 @@ import math
 import os
 import re
 import tempfile
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +41,10 @@ import yaml
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from ccdp.config.checks import (  # one vocabulary of value checks (re-exported here)
+    Check, _describe, choice, integer, integer_list, mapping, name, number, sequence, text, resolve_train,
+    train_keys_have_effect,
+)
 from ccdp.errors import CCDPError, RecipeError
 
 __all__ = ["Horizon", "Recipe", "load_recipe", "SECTIONS", "TOP_LEVEL_KEYS"]
@@ -44,96 +57,10 @@ NAME_PATTERN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 MODULE_PATTERN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
 ABSENT = object()  # an option without a default: checked only when given
 
-
-# ----------------------------------------------------------------- value checks
-# A check takes (value, key) and returns the value, or raises RecipeError naming the key.
-Check = Callable[[Any, str], Any]
-
-
-def _describe(value: Any) -> str:
-    return repr(value) if isinstance(value, str) else str(value)
-
-
-def integer(minimum: int | None = None, maximum: int | None = None, nullable: bool = False) -> Check:
-    def check(value: Any, key: str) -> Any:
-        if value is None and nullable:
-            return None
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise RecipeError(f"must be an integer, got {_describe(value)}", key=key)
-        if minimum is not None and value < minimum:
-            raise RecipeError(f"must be >= {minimum}, got {value}", key=key)
-        if maximum is not None and value > maximum:
-            raise RecipeError(f"must be <= {maximum}, got {value}", key=key)
-        return value
-
-    return check
-
-
-def number(minimum: float | None = None, maximum: float | None = None, *, above: float | None = None,
-           below: float | None = None, nullable: bool = False) -> Check:
-    """A finite real number (bool is not a number) in [minimum, maximum], (above, below)."""
-
-    def check(value: Any, key: str) -> Any:
-        if value is None and nullable:
-            return None
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise RecipeError(f"must be a finite number, got {_describe(value)}", key=key)
-        for bound, ok, word in ((minimum, lambda b: value >= b, ">="), (maximum, lambda b: value <= b, "<="),
-                                (above, lambda b: value > b, ">"), (below, lambda b: value < b, "<")):
-            if bound is not None and not ok(bound):
-                raise RecipeError(f"must be {word} {bound:g}, got {value:g}", key=key)
-        return float(value)
-
-    return check
-
-
-def choice(*options: str) -> Check:
-    def check(value: Any, key: str) -> Any:
-        if value not in options or not isinstance(value, str):
-            raise RecipeError(f"must be one of {', '.join(options)}, got {_describe(value)}", key=key)
-        return value
-
-    return check
-
-
-def text(value: Any, key: str) -> str:
-    if not isinstance(value, str) or not value:
-        raise RecipeError(f"must be a non-empty string, got {_describe(value)}", key=key)
-    return value
-
-
-def name(value: Any, key: str) -> str:
-    if not isinstance(value, str) or not NAME_PATTERN.fullmatch(value):
-        raise RecipeError(f"must be a name (letters, digits, _), got {_describe(value)}", key=key)
-    return value
-
-
-def mapping(value: Any, key: str) -> dict:
-    if not isinstance(value, Mapping):
-        raise RecipeError(f"must be a mapping, got {_describe(value)}", key=key)
-    return dict(value)
-
-
-def sequence(value: Any, key: str) -> list:
-    if not isinstance(value, (list, tuple)):
-        raise RecipeError(f"must be a list, got {_describe(value)}", key=key)
-    return list(value)
-
-
-def integer_list(minimum: int) -> Check:
-    def check(value: Any, key: str) -> list[int]:
-        items = sequence(value, key)
-        if not items:
-            raise RecipeError("must not be empty", key=key)
-        return [integer(minimum)(item, f"{key}[{i}]") for i, item in enumerate(items)]
-
-    return check
-
-
 # ------------------------------------------------------------------ the schema
 # section -> {option: (default or ABSENT, check)}. Unknown options are errors.
 TRAIN = {
-    "epochs": (100, integer(1)),
+    "epochs": (100, integer(1, nullable=True)),  # null when steps are given
     "steps": (None, integer(1, nullable=True)),  # optimizer steps; when given, it replaces epochs
     "batch_size": (1024, integer(1)),
     "lr": (1.0e-4, number(above=0)),
@@ -296,8 +223,15 @@ class Recipe:
         return data_sources(self.experts[network])
 
     def expert_train(self, network: str) -> dict:
-        """The training settings of one network: the recipe's ``train`` with its own ``train`` over it."""
-        return {**self.train, **self.experts[network]["train"]}
+        """The training settings of one network: the recipe's ``train`` with its own ``train`` over it.
+
+        An expert that gives ``epochs`` (and no ``steps``) trains by epochs even where the recipe's ``train``
+        gives ``steps``: its own key means what it says."""
+        own = self.experts[network]["train"]
+        merged = {**self.train, **own}
+        if own.get("epochs") is not None and "steps" not in own:
+            merged["steps"] = None
+        return merged
 
     train_for = expert_train
 
@@ -442,7 +376,8 @@ def _validate(cfg: dict, source: str | None) -> Recipe:
     _check_selector(out)
     out["diffusion"], out["sampler"], schedule = _diffusion(cfg.get("diffusion"), cfg.get("sampler"))
     _check_recovery_samplers(out["experts"], schedule)
-    out["train"] = check_section(cfg.get("train"), TRAIN, "train")
+    train_keys_have_effect(cfg.get("train"), "train")
+    out["train"] = resolve_train(cfg.get("train"), check_section(cfg.get("train"), TRAIN, "train"), "train")
     out["eval"] = check_section(cfg.get("eval"), SECTIONS["eval"], "eval")
     out["eval"].setdefault("max_attempts", info.default_budget)
     if cfg.get("quick") is not None:
@@ -584,6 +519,7 @@ def _network(entry: dict, key: str, types: Iterable[str], dims: TaskDims, select
         if condition not in dims.conditions:
             raise RecipeError(_missing_condition(condition, dims, selector), key=f"{key}.conditions[{i}]")
     spec["condition_dropout"] = number(0, below=1)(entry.get("condition_dropout", 0.0), f"{key}.condition_dropout")
+    train_keys_have_effect(entry.get("train"), f"{key}.train")
     spec["train"] = check_section(entry.get("train"), TRAIN, f"{key}.train", fill=False)
     spec["data"] = _data(entry.get("data", {"source": "demos"}), f"{key}.data", spec["conditions"])
     if "residual" in entry:

@@ -27,7 +27,9 @@ observations normalized by their range over the demonstrations.
 Key features of synthesized actions: ``action`` is the action chunk itself;
 ``final_state`` is looked up from the demonstrations (the final state of the
 demonstration whose chunk is nearest to the synthesized one) since no model
-of the task is learned.
+of the task is learned; ``primitive`` is the one-hot label the task's own
+deterministic classifier (``TaskEnv.classify_primitive(chunk)``, tested against
+the primitive the physics executed) gives the chunk.
 """
 
 from __future__ import annotations
@@ -40,9 +42,10 @@ from ccdp.composers import compose
 from ccdp.diffusion import Sampler
 from ccdp.errors import RecipeError
 from ccdp.experts import Expert, Normalizer
+from ccdp.tasks import task_class
 
 
-def synthetic_key_feature(name: str, chunks: torch.Tensor, demos: TensorDict) -> torch.Tensor:
+def synthetic_key_feature(name: str, chunks: torch.Tensor, demos: TensorDict, task: str | None = None) -> torch.Tensor:
     """z(a) [M, d_z] of action chunks ``chunks`` [M, L, d_a] (env units) without executing them."""
     if name == "action":
         return chunks.flatten(1)
@@ -50,20 +53,32 @@ def synthetic_key_feature(name: str, chunks: torch.Tensor, demos: TensorDict) ->
         reference = demos[keys.ACTION_CHUNK].flatten(1)
         nearest = torch.cdist(chunks.flatten(1), reference).argmin(dim=1)
         return demos[keys.FINAL_STATE][nearest]
+    if name == "primitive":
+        cls = task_class(task) if task is not None else None
+        if cls is None or not cls.num_primitives or not hasattr(cls, "classify_primitive"):
+            raise RecipeError(f"key feature 'primitive' needs a task with a primitive classifier "
+                              f"(task {task!r} has none)", key="failures.feature")
+        labels = torch.as_tensor([cls.classify_primitive(c) for c in chunks.double().numpy()], dtype=torch.long)
+        return torch.nn.functional.one_hot(labels, cls.num_primitives).to(chunks.dtype)
     raise RecipeError(f"key feature '{name}' cannot be computed for synthesized actions "
-                      "(use action or final_state)", key="failures.feature")
+                      "(use action, final_state or primitive)", key="failures.feature")
 
 
-def feature_normalizer(name: str, demos: TensorDict, action_normalizer: Normalizer) -> Normalizer:
+def feature_normalizer(name: str, demos: TensorDict, action_normalizer: Normalizer,
+                       task: str | None = None) -> Normalizer:
     """The [-1, 1] normalizer of key feature ``name`` (the units of δ_z).
 
-    z = action uses the action normalizer's range, once per waypoint; other features are fitted on the demos.
+    z = action uses the action normalizer's range, once per waypoint; a one-hot primitive is [0, 1] per
+    label; other features are fitted on the demos.
     """
     if name == "action":
         L = demos[keys.ACTION_CHUNK].shape[1]
         bounds = torch.stack([action_normalizer.low.repeat(L), action_normalizer.high.repeat(L)])
         return Normalizer(bounds.shape[-1]).fit(bounds)
-    z = synthetic_key_feature(name, demos[keys.ACTION_CHUNK], demos)
+    if name == "primitive":
+        P = task_class(task).num_primitives
+        return Normalizer(P).fit(torch.stack([torch.zeros(P), torch.ones(P)]))
+    z = synthetic_key_feature(name, demos[keys.ACTION_CHUNK], demos, task)
     return Normalizer(z.shape[-1]).fit(z)
 
 
@@ -104,6 +119,7 @@ def synthesize(
     generator: torch.Generator,
     batch_size: int = 4096,
     max_pairs: int = 200_000,
+    task: str | None = None,
 ) -> tuple[TensorDict, dict]:
     """Build R for one recovery expert. ``spec`` is its ``data`` entry; returns (rows, statistics).
 
@@ -128,8 +144,8 @@ def synthesize(
     a_norm = torch.cat(actions)  # [S*A, L, d_a]
     a_raw = action_normalizer.unnormalize(a_norm)
 
-    z_raw = synthetic_key_feature(feature, a_raw, demos)  # [S*A, d_z]
-    z_norm = feature_normalizer(feature, demos, action_normalizer).normalize(z_raw).reshape(S, A, -1)
+    z_raw = synthetic_key_feature(feature, a_raw, demos, task)  # [S*A, d_z]
+    z_norm = feature_normalizer(feature, demos, action_normalizer, task).normalize(z_raw).reshape(S, A, -1)
     mode = spec.get("mode", "far")
     keep = pair_mask(z_norm, x_norm, float(spec["delta_z"]), float(spec["delta_x"]), mode)
     s_idx, f_idx, j_idx = torch.nonzero(keep, as_tuple=True)
@@ -162,7 +178,7 @@ def synthesize(
 @torch.no_grad()
 def hole_ratio(recovery: Expert, prior: Expert, failures: torch.Tensor, *, feature: str, demos: TensorDict,
                delta_z: float, action_normalizer: Normalizer, sampler: Sampler, action_shape: tuple[int, int],
-               generator: torch.Generator, observations: torch.Tensor | None = None) -> dict:
+               generator: torch.Generator, observations: torch.Tensor | None = None, task: str | None = None) -> dict:
     """Does ε_z(a | z^f) avoid z^f? The share of its samples within δ_z of z^f, relative to the prior's.
 
     1.0 means no hole was learned; 0 means the recovery expert never samples near the failure.
@@ -171,12 +187,12 @@ def hole_ratio(recovery: Expert, prior: Expert, failures: torch.Tensor, *, featu
     td = TensorDict({keys.FAILURE_CONDITION: failures}, batch_size=[n])
     if observations is not None:
         td[keys.OBSERVATION] = observations
-    norm = feature_normalizer(feature, demos, action_normalizer)
+    norm = feature_normalizer(feature, demos, action_normalizer, task)
     z_f = norm.normalize(failures)
 
     def near_share(expert: Expert) -> float:
         chunks = action_normalizer.unnormalize(sampler.sample(expert, td.clone(), action_shape, generator=generator))
-        z = norm.normalize(synthetic_key_feature(feature, chunks, demos))
+        z = norm.normalize(synthetic_key_feature(feature, chunks, demos, task))
         return float(((z - z_f).square().sum(-1) < delta_z).float().mean())
 
     near_recovery, near_prior = near_share(recovery), near_share(prior)

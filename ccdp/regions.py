@@ -68,7 +68,8 @@ class RegionSelector(nn.Module):
         self.num_regions = num_regions
         self.mode = mode
 
-    def forward(self, td: TensorDictBase, generator: torch.Generator | None = None) -> torch.Tensor:
+    def forward(self, td: TensorDictBase, generator=None) -> torch.Tensor:
+        """One-hot regions [B, R]; ``generator``: one for the batch, or a sequence of one per row."""
         B = td.batch_size[0]
         failed = torch.zeros(B, self.num_regions, dtype=torch.bool)
         features = td.get(keys.FAILURE_FEATURES, None)
@@ -78,5 +79,8 @@ class RegionSelector(nn.Module):
         weights = self.weights.expand(B, -1) * ~failed
         exhausted = weights.sum(dim=1) <= 0
         weights = torch.where(exhausted.unsqueeze(-1), self.weights.expand(B, -1), weights)
-        region = torch.multinomial(weights, 1, generator=generator).squeeze(-1)
+        if generator is None or isinstance(generator, torch.Generator):
+            region = torch.multinomial(weights, 1, generator=generator).squeeze(-1)
+        else:
+            region = torch.cat([torch.multinomial(w, 1, generator=g) for w, g in zip(weights, generator)])
         return nn.functional.one_hot(region, self.num_regions).float()

@@ -1,16 +1,21 @@
 """``ccdp reproduce``: the paper's experiments — every task × method, a table beside the paper, figures.
 
-For every task and method it runs ``recipes/<task>/<method>.yaml`` end to end
-(demos, training, a seeded evaluation) into ``OUT/<task>/<method>/`` and
-collects the results JSON files into ``OUT/results.csv``, ``OUT/results.md``
-(measured beside the paper's numbers) and the figures
-``OUT/success_rate.png`` / ``OUT/implicit_objective.png``.
+For every task, method and training seed it runs ``recipes/<task>/<method>.yaml``
+end to end (demos, training with ``train.seed`` = that seed, evaluation on the
+``test`` split) into ``OUT/<task>/<method>/seed<k>/`` and collects the results
+JSON files into ``OUT/results.csv`` (one row per run), ``OUT/results.md`` (per
+task × method: mean ± std over training seeds, and the Wilson 95 % interval of
+the pooled test episodes, beside the paper's numbers) and the figures
+``OUT/success_rate.png`` / ``OUT/implicit_objective.png``. The top-level ``seed``
+chooses the demonstrations and the test scenarios; it is the same for every
+training seed, so the spread over seeds is the training's own.
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import statistics
 from pathlib import Path
 
 from ccdp.errors import CCDPError
@@ -43,7 +48,7 @@ def available_tasks(recipes: Path) -> list[str]:
 
 def reproduce(out: str | Path, *, tasks: list[str] | None = None, methods: list[str] | None = None,
               quick: bool = False, seed: int = 0, recipes: str | Path | None = None,
-              progress: bool = True, overwrite: bool = False) -> list[dict]:
+              progress: bool = True, overwrite: bool = False, train_seeds: list[int] | None = None) -> list[dict]:
     from ccdp.evaluation import check_fresh, run_recipe, summary_line
     from ccdp.recipe import load_recipe
 
@@ -60,42 +65,87 @@ def reproduce(out: str | Path, *, tasks: list[str] | None = None, methods: list[
     for (t, m), path in paths.items():
         if not path.is_file():
             raise CCDPError(f"--tasks/--methods: no recipe {path}")
-    recipes_of = {key: load_recipe(path, overrides=[f"seed={seed}"], quick=quick) for key, path in paths.items()}
+    train_seeds = [0] if train_seeds is None else list(train_seeds)
+    recipes_of = {(t, m, k): load_recipe(path, overrides=[f"seed={seed}", f"train.seed={k}"], quick=quick)
+                  for (t, m), path in paths.items() for k in train_seeds}
     if not overwrite:
-        for t, m in paths:
-            check_fresh(out / t / m)
+        for t, m, k in recipes_of:
+            check_fresh(run_dir(out, t, m, k))
     results = []
-    for (t, m), recipe in recipes_of.items():
-        result = run_recipe(recipe, out / t / m, seed=seed, progress=progress, overwrite=overwrite)
+    for (t, m, k), recipe in recipes_of.items():
+        result = run_recipe(recipe, run_dir(out, t, m, k), seed=seed, progress=progress, overwrite=overwrite)
+        result["train_seed"] = k
         results.append(result)
-        print(summary_line(result), flush=True)
+        print(summary_line(result) + f"  train seed {k}", flush=True)
     write_tables(results, out)
     write_figures(results, out)
     return results
 
 
+def run_dir(out: Path, task: str, method: str, train_seed: int) -> Path:
+    return Path(out) / task / method / f"seed{train_seed}"
+
+
+def aggregate(results: list[dict]) -> list[dict]:
+    """One row per task × method: mean ± std over training seeds, and pooled Wilson intervals."""
+    from ccdp.evaluation import wilson_interval
+
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for r in results:
+        groups.setdefault((r["task"], r["method"]), []).append(r)
+    rows = []
+    for (task, method), runs in groups.items():
+        def spread(key):
+            values = [r[key] for r in runs if r.get(key) is not None]
+            if not values:
+                return None, None
+            return statistics.fmean(values), (statistics.stdev(values) if len(values) > 1 else 0.0)
+
+        episodes = sum(r["episodes"] for r in runs)
+        successes = sum(round(r["success_rate"] * r["episodes"]) for r in runs)
+        row = {"task": task, "method": method, "train_seeds": [r.get("train_seed") for r in runs],
+               "episodes": episodes, "split": runs[0].get("split")}
+        for key in ("success_rate", "implicit_objective_rate", "mean_attempts", "repeat_failure_rate"):
+            row[key], row[key + "_std"] = spread(key)
+        row["success_ci95"] = wilson_interval(successes, episodes)
+        rows.append(row)
+    return rows
+
+
 def write_tables(results: list[dict], out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    fields = ["task", "method", "episodes", "seed", "success_rate", "paper_success", "implicit_objective_rate",
-              "paper_implicit", "mean_attempts", "repeat_failure_rate"]
+    fields = ["task", "method", "train_seed", "split", "episodes", "seed", "success_rate", "paper_success",
+              "implicit_objective_rate", "paper_implicit", "mean_attempts", "repeat_failure_rate"]
     with (out / "results.csv").open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
         for r in results:
             writer.writerow({**{k: r.get(k) for k in fields},
                              "paper_success": _paper(PAPER_SUCCESS, r), "paper_implicit": _paper(PAPER_IMPLICIT, r)})
-    lines = ["| task | method | success (ours) | success (paper) | implicit (ours) | implicit (paper) "
-             "| mean attempts | repeat-failure rate |", "|---|---|---|---|---|---|---|---|"]
-    pct = lambda v: "—" if v is None else f"{100 * v:.0f}"  # noqa: E731
-    for r in results:
+    lines = ["| task | method | success (ours) | 95 % CI | success (paper) | implicit (ours) | implicit (paper) "
+             "| mean attempts | repeat-failure rate |", "|---|---|---|---|---|---|---|---|---|"]
+
+    def pct(mean, std=None):
+        if mean is None:
+            return "—"
+        return f"{100 * mean:.0f}" + ("" if not std else f" ± {100 * std:.0f}")
+
+    rows = aggregate(results)
+    for r in rows:
         paper_s, paper_i = _paper(PAPER_SUCCESS, r), _paper(PAPER_IMPLICIT, r)
-        lines.append(f"| {r['task']} | {METHOD_LABELS.get(r['method'], r['method'])} | {pct(r['success_rate'])} | "
-                     f"{'—' if paper_s is None else paper_s} | {pct(r['implicit_objective_rate'])} | "
+        lo, hi = r["success_ci95"]
+        lines.append(f"| {r['task']} | {METHOD_LABELS.get(r['method'], r['method'])} | "
+                     f"{pct(r['success_rate'], r['success_rate_std'])} | {100 * lo:.0f}–{100 * hi:.0f} | "
+                     f"{'—' if paper_s is None else paper_s} | "
+                     f"{pct(r['implicit_objective_rate'], r['implicit_objective_rate_std'])} | "
                      f"{'—' if paper_i is None else paper_i} | {r['mean_attempts']:.2f} | "
                      f"{r['repeat_failure_rate']:.2f} |")
-    episodes = sorted({r["episodes"] for r in results})
+    seeds = sorted({len(r["train_seeds"]) for r in rows})
+    per_run = sorted({r["episodes"] for r in results})
     lines.append("")
-    lines.append(f"Success and implicit objective in %, {'/'.join(map(str, episodes))} seeded episodes per row.")
+    lines.append(f"Success and implicit objective in %: mean ± std over {'/'.join(map(str, seeds))} training "
+                 f"seed(s), {'/'.join(map(str, per_run))} {results[0].get('split', 'test')}-split episodes per "
+                 "run; the 95 % CI is the Wilson interval of all the row's episodes pooled.")
     (out / "results.md").write_text("\n".join(lines) + "\n")
     print((out / "results.md").read_text())
 
@@ -113,6 +163,7 @@ def write_figures(results: list[dict], out: Path) -> None:
     except ImportError:  # the [viz] extra is optional
         print("matplotlib is not installed: no figures (pip install -e '.[viz]')")
         return
+    results = aggregate(results)
     for metric, paper, name in (("success_rate", PAPER_SUCCESS, "success_rate.png"),
                                 ("implicit_objective_rate", PAPER_IMPLICIT, "implicit_objective.png")):
         rows = [r for r in results if r.get(metric) is not None]
@@ -124,9 +175,10 @@ def write_figures(results: list[dict], out: Path) -> None:
         width = 0.8 / len(methods)
         for j, m in enumerate(methods):
             xs = [i + (j - (len(methods) - 1) / 2) * width for i in range(len(tasks))]
-            ours = [100 * next((r[metric] for r in rows if r["task"] == t and r["method"] == m), float("nan"))
-                    for t in tasks]
-            ax.bar(xs, ours, width * 0.9, label=f"{METHOD_LABELS[m]} (ours)", color=f"C{j}")
+            mine = [next((r for r in rows if r["task"] == t and r["method"] == m), None) for t in tasks]
+            ours = [100 * r[metric] if r else float("nan") for r in mine]
+            spread = [100 * (r[metric + "_std"] or 0) if r else 0 for r in mine]
+            ax.bar(xs, ours, width * 0.9, yerr=spread, capsize=2, label=f"{METHOD_LABELS[m]} (ours)", color=f"C{j}")
             theirs = [paper.get(t, {}).get(m) for t in tasks]
             ax.scatter([x for x, v in zip(xs, theirs) if v is not None], [v for v in theirs if v is not None],
                        marker="_", s=300, color="k", zorder=3, label="paper" if j == 0 else None)
@@ -139,12 +191,5 @@ def write_figures(results: list[dict], out: Path) -> None:
         plt.close(fig)
 
 
-def cli_reproduce(args) -> int:
-    reproduce(args.out, tasks=args.tasks or None, methods=args.methods or None, quick=args.quick, seed=args.seed,
-              recipes=args.recipes, overwrite=args.overwrite)
-    print(f"-> {Path(args.out) / 'results.md'}")
-    return 0
-
-
 def load_results(out: str | Path) -> list[dict]:
-    return [json.loads(p.read_text()) for p in sorted(Path(out).glob("*/*/results.json"))]
+    return [json.loads(p.read_text()) for p in sorted(Path(out).glob("*/*/seed*/results.json"))]

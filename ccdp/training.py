@@ -12,13 +12,16 @@ continues where an interrupted run stopped):
    (a shared network trained on ``[demos, recovery]`` is first trained on the
    demos, then fine-tuned on both).
 
-Run directory::
+Seeds: every network is initialized under its own seed, ``expert_seed(train.seed, NAME + "/init")``, and
+draws its batches from ``expert_seed(train.seed, NAME)``; ``train.seed`` defaults to the recipe's ``seed``.
 
-    RUN/recipe.yaml          the resolved recipe
-    RUN/normalizers.pt       action / observation / key-feature normalizers
-    RUN/experts/NAME.pt      one checkpoint per trained network (EMA weights)
-    RUN/recovery/NAME.json   recovery-dataset statistics and the hole check
-    RUN/train_log.csv        expert, phase, step, loss, lr
+Resume: every checkpoint records what it was trained from (:func:`expert_record`). ``train_run(...,
+resume=True)`` keeps an expert whose record the recipe reproduces, retrains (and prints why) one whose
+record differs — and every expert trained on data it synthesized or on top of it (``residual``) — and
+continues an interrupted training from its in-progress checkpoint ``experts/NAME.partial.pt``, written
+atomically every ``save_every`` steps and on Ctrl-C. Everything is checked before the first write.
+
+The run directory (layout, checkpoints, what ``--resume`` keeps) is :mod:`ccdp.run`.
 """
 
 from __future__ import annotations
@@ -27,9 +30,7 @@ import copy
 import csv
 import json
 import math
-import os
-import tempfile
-import zlib
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -37,104 +38,27 @@ from tensordict import TensorDict
 from tqdm.auto import tqdm
 
 from ccdp import keys
-from ccdp.diffusion import NoiseSchedule, build_sampler, build_schedule
+from ccdp.diffusion import NoiseSchedule, build_sampler, build_schedule, without_corrector
 from ccdp.errors import CheckpointError
 from ccdp.experts import Expert, ExpertView, Normalizer, build_expert
+from ccdp.experts.checkpoint import (CHECKPOINT_FORMAT, atomic_save, safe_load, schedule_record, text_hash, versions,
+                                     write_json)
 from ccdp.recipe import Recipe, data_sources
+from ccdp.recovery import hole_ratio, synthesize
 from ccdp.regions import region_labels
-from ccdp.recovery import feature_normalizer, hole_ratio, synthesize
+from ccdp.run import (RUN_FILES, Normalizers, build_networks, clear_run, demos_fingerprint, expert_path, expert_record,  # noqa: F401
+                      expert_seed, load_expert_weights, load_normalizers, normalized_feature, partial_path,
+                      plan_training, replace_whole, save_expert, save_normalizers, save_region_frequencies,
+                      stage_path, train_seed_of, typed_experts)
 from ccdp.tasks import task_info
 
-CHECKPOINT_FORMAT = 1
+__all__ = ["CHECKPOINT_FORMAT", "atomic_save", "safe_load", "write_json", "train_run", "fit_expert", "build_networks",
+           "expert_seed", "typed_experts", "Normalizers", "load_expert_weights", "load_normalizers", "replace_whole"]
 
-
-# ----------------------------------------------------------------- checkpoints
-def write_json(obj: dict, path: str | Path) -> Path:
-    """JSON to a temporary file in the same directory, then rename (as :func:`atomic_save`)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, indent=2)
-        f.write("\n")
-    os.replace(tmp, path)
-    return path
-
-
-def atomic_save(obj, path: Path) -> None:
-    """torch.save to a temporary file in the same directory, then rename: never a half-written file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    os.close(fd)
-    try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def safe_load(path: Path) -> dict:
-    """torch.load(weights_only=True) with a clear error for a missing or corrupt file."""
-    if not path.is_file():
-        raise CheckpointError(f"{path}: missing checkpoint")
-    try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # noqa: BLE001  (any unpickling failure is a corrupt file)
-        raise CheckpointError(f"{path}: corrupt checkpoint ({type(err).__name__})") from None
-    if not isinstance(obj, dict) or obj.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path}: not a ccdp checkpoint (format {CHECKPOINT_FORMAT})")
-    return obj
+SAVE_EVERY = 500  # optimizer steps between two in-progress checkpoints
 
 
 # ------------------------------------------------------------------ the recipe
-def expert_seed(seed: int, name: str) -> int:
-    """A per-expert seed that does not depend on the order experts are trained in."""
-    return (int(seed) * 1_000_003 + zlib.crc32(name.encode())) % (2**31)
-
-
-def typed_experts(recipe: Recipe) -> dict[str, dict]:
-    """The experts that own a network (views ``{from: net}`` excluded)."""
-    return {n: s for n, s in recipe.experts.items() if "from" not in s}
-
-
-def build_networks(recipe: Recipe) -> dict[str, Expert]:
-    """Every expert of the recipe, untrained: typed experts own networks, views share them."""
-    shapes = recipe.condition_shapes()
-    experts: dict[str, Expert] = {}
-    for name, spec in typed_experts(recipe).items():
-        conds = {c: shapes[c] for c in spec.get("conditions", [])}
-        experts[name] = build_expert(spec, action_shape=recipe.action_shape, condition_shapes=conds, name=name)
-    for name, spec in recipe.experts.items():
-        if "from" in spec:
-            experts[name] = ExpertView(experts[spec["from"]], conditions=list(spec.get("conditions", [])), name=name)
-        elif "residual" in spec:
-            experts[name].core.set_residual_base(experts[spec["residual"]].core)  # mlp: zero_init starts Δ at 0
-    return experts
-
-
-# ------------------------------------------------------------------ datasets
-class Normalizers(torch.nn.Module):
-    """The run-wide normalizers (the units every expert and δ_z agree on)."""
-
-    def __init__(self, action: Normalizer, observation: Normalizer, key_feature: Normalizer):
-        super().__init__()
-        self.action, self.observation, self.key_feature = action, observation, key_feature
-
-    @classmethod
-    def fit(cls, demos: TensorDict, feature: str, action_bounds) -> "Normalizers":
-        """Actions are normalized by the env's action bounds (a physical range, so that x0 clipping at ±1
-        keeps samples inside the workspace); observations and key features by the demonstrations' range."""
-        low, high = (torch.as_tensor(b, dtype=torch.float32) for b in action_bounds)
-        action = Normalizer(low.shape[-1]).fit(torch.stack([low, high]))
-        return cls(action, Normalizer(demos[keys.OBSERVATION].shape[-1]).fit(demos[keys.OBSERVATION]),
-                   feature_normalizer(feature, demos, action))
-
-    @classmethod
-    def empty(cls, action_dim: int, obs_dim: int, feature_dim: int) -> "Normalizers":
-        return cls(Normalizer(action_dim), Normalizer(obs_dim), Normalizer(feature_dim))
-
-
 def demo_rows(recipe: Recipe, demos: TensorDict, normalizers: Normalizers) -> TensorDict:
     """Training rows from the demonstrations: normalized action + every condition they carry."""
     rows = TensorDict({"action": normalizers.action.normalize(demos[keys.ACTION_CHUNK]),
@@ -180,7 +104,9 @@ def source_weights(tables: list[TensorDict]) -> torch.Tensor:
 # ------------------------------------------------------------------ the loop
 def fit_expert(expert: Expert, rows: TensorDict, present: dict[str, torch.Tensor], train: dict,
                schedule: NoiseSchedule, *, seed: int, desc: str, log: "LossLog", progress: bool = True,
-               row_weights: torch.Tensor | None = None) -> Expert:
+               row_weights: torch.Tensor | None = None, action_normalizer: Normalizer | None = None,
+               resume_from: dict | None = None, save_state: Callable[[dict], None] | None = None,
+               save_every: int = SAVE_EVERY) -> Expert:
     """Train ``expert`` on ``rows`` (ε-prediction MSE) and load its EMA weights; returns it.
 
     Null conditions of a nullable expert: a condition that every row carries is dropped with probability
@@ -189,6 +115,11 @@ def fit_expert(expert: Expert, rows: TensorDict, present: dict[str, torch.Tensor
     lack it (the demonstrations) and never from recovery rows whose actions avoid some failure.
     ``row_weights`` [M]: draw each batch with replacement in proportion to them (e.g. equal shares per data
     source); by default every epoch is a fresh permutation.
+
+    ``action_normalizer``: the run's, copied into the expert (it travels in its state; the MLP's
+    ``offset_from`` maps z into its space). ``save_state(train_state)`` is called every ``save_every``
+    steps, on Ctrl-C (then the KeyboardInterrupt goes on) and at the end; ``resume_from`` (such a
+    ``train_state``) continues that training exactly where it stopped: the result equals an uninterrupted run.
     """
     g = torch.Generator().manual_seed(seed)
     conditions = list(expert.conditions)
@@ -196,6 +127,10 @@ def fit_expert(expert: Expert, rows: TensorDict, present: dict[str, torch.Tensor
         values = rows[keys.CONDITION_KEYS[c]][present[c]]
         if values.shape[0]:
             expert.normalizers[c].fit(values)
+    if action_normalizer is not None:
+        expert.core.set_action_normalizer(action_normalizer)
+    else:
+        expert.core.sync_offset_space()
     absent = {c: (~present[c]) for c in conditions if not present[c].all()}
     if absent and not expert.nullable:
         missing = ", ".join(sorted(absent))
@@ -214,44 +149,70 @@ def fit_expert(expert: Expert, rows: TensorDict, present: dict[str, torch.Tensor
     dropout = float(getattr(expert, "condition_dropout", 0.0))
     T = schedule.num_steps
     order = torch.randperm(M, generator=g)
-    cursor = 0
-    bar = tqdm(range(steps), desc=desc, unit="step", disable=None if progress else True, leave=False)
+    cursor, start = 0, 0
+    if resume_from is not None:
+        expert.load_state_dict(resume_from["weights"])
+        ema.load_state_dict(resume_from["ema"])
+        opt.load_state_dict(resume_from["optimizer"])
+        lr_sched.load_state_dict(resume_from["lr_schedule"])
+        g.set_state(resume_from["generator"])
+        order, cursor, start = resume_from["order"].clone(), int(resume_from["cursor"]), int(resume_from["step"])
+
+    def train_state(step: int) -> dict:
+        return {"step": step, "steps": steps, "weights": expert.state_dict(), "ema": ema.state_dict(),
+                "optimizer": opt.state_dict(), "lr_schedule": lr_sched.state_dict(), "generator": g.get_state(),
+                "order": order.clone(), "cursor": cursor}
+
+    bar = tqdm(range(start, steps), desc=desc, unit="step", disable=None if progress else True, leave=False,
+               initial=start, total=steps)
     expert.train()
-    for step in bar:
-        if row_weights is not None:
-            idx = torch.multinomial(row_weights, batch, replacement=True, generator=g)
-        else:
-            if cursor + batch > M:
-                order, cursor = torch.randperm(M, generator=g), 0
-            idx = order[cursor:cursor + batch]
-            cursor += batch
-        a0 = rows["action"][idx]
-        t = torch.randint(0, T, (batch,), generator=g)
-        noise = torch.randn(a0.shape, generator=g)
-        a_t = schedule.add_noise(a0, noise, t)
-        conds = {c: rows[keys.CONDITION_KEYS[c]][idx] for c in conditions}
-        null = None
-        if expert.nullable:
-            null = {c: ~present[c][idx] if c in absent else torch.rand(batch, generator=g) < dropout
-                    for c in conditions}
-        loss = torch.nn.functional.mse_loss(expert.predict(a_t, t, conds, null_mask=null), noise)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(params, 1.0)
-        opt.step()
-        lr_sched.step()
-        with torch.no_grad():
-            w = min(decay, (1 + step) / (10 + step))
-            for pe, p in zip(ema.parameters(), expert.parameters()):
-                pe.lerp_(p, 1 - w)
-            for be, b in zip(ema.buffers(), expert.buffers()):
-                be.copy_(b)
-        if step % 25 == 0 or step == steps - 1:
-            log.write(desc, step, loss.item(), lr_sched.get_last_lr()[0])
-            bar.set_postfix(loss=f"{loss.item():.4f}")
-    bar.close()
+    done = start
+    try:
+        for step in bar:
+            if row_weights is not None:
+                idx = torch.multinomial(row_weights, batch, replacement=True, generator=g)
+            else:
+                if cursor + batch > M:
+                    order, cursor = torch.randperm(M, generator=g), 0
+                idx = order[cursor:cursor + batch]
+                cursor += batch
+            a0 = rows["action"][idx]
+            t = torch.randint(0, T, (batch,), generator=g)
+            noise = torch.randn(a0.shape, generator=g)
+            a_t = schedule.add_noise(a0, noise, t)
+            conds = {c: rows[keys.CONDITION_KEYS[c]][idx] for c in conditions}
+            null = None
+            if expert.nullable:
+                null = {c: ~present[c][idx] if c in absent else torch.rand(batch, generator=g) < dropout
+                        for c in conditions}
+            loss = torch.nn.functional.mse_loss(expert.predict(a_t, t, conds, null_mask=null), noise)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(params, 1.0)
+            opt.step()
+            lr_sched.step()
+            with torch.no_grad():
+                w = min(decay, (1 + step) / (10 + step))
+                for pe, p in zip(ema.parameters(), expert.parameters()):
+                    pe.lerp_(p, 1 - w)
+                for be, b in zip(ema.buffers(), expert.buffers()):
+                    be.copy_(b)
+            done = step + 1
+            if step % 25 == 0 or step == steps - 1:
+                log.write(desc, step, loss.item(), lr_sched.get_last_lr()[0])
+                bar.set_postfix(loss=f"{loss.item():.4f}")
+            if save_state is not None and save_every and done % save_every == 0 and done < steps:
+                save_state(train_state(done))
+    except KeyboardInterrupt:
+        if save_state is not None:
+            save_state(train_state(done))
+        raise
+    finally:
+        bar.close()
+    final = train_state(done)
     expert.load_state_dict(ema.state_dict())
     expert.eval()
+    expert.train_state = final  # kept for the checkpoint (not a module attribute that state_dict sees)
     return expert
 
 
@@ -275,97 +236,77 @@ class LossLog:
 
 
 # ------------------------------------------------------------------ a whole run
-def expert_path(run: Path, name: str) -> Path:
-    return run / "experts" / f"{name}.pt"
-
-
-def save_expert(run: Path, name: str, expert: Expert, spec: dict) -> None:
-    atomic_save({"format": CHECKPOINT_FORMAT, "name": name, "spec": json.loads(json.dumps(spec)),
-                 "state_dict": expert.state_dict()}, expert_path(run, name))
-
-
-def load_expert_weights(run: Path, name: str, expert: Expert) -> None:
-    state = safe_load(expert_path(run, name))
-    try:
-        expert.load_state_dict(state["state_dict"])
-    except (RuntimeError, KeyError) as err:
-        raise CheckpointError(f"{expert_path(run, name)}: does not match the recipe's expert '{name}' "
-                              f"({str(err).splitlines()[0]})") from None
-    expert.eval()
-
-
-def save_normalizers(run: Path, normalizers: Normalizers) -> None:
-    atomic_save({"format": CHECKPOINT_FORMAT, "state_dict": normalizers.state_dict()}, run / "normalizers.pt")
-
-
-def normalized_feature(recipe: Recipe) -> str:
-    """The key feature whose normalizer a run stores: DP*'s region memory is measured in action space."""
-    feature = recipe.failures["feature"]
-    return feature if feature != "region" else "action"
-
-
-def load_normalizers(run: Path, recipe: Recipe) -> Normalizers:
-    info = task_info(recipe.task)
-    dims = info.key_feature_dims(recipe.horizon.predict)
-    feature_dim = dims[normalized_feature(recipe)]
-    normalizers = Normalizers.empty(info.action_dim, info.cls.obs_dim, feature_dim)
-    state = safe_load(run / "normalizers.pt")
-    try:
-        normalizers.load_state_dict(state["state_dict"])
-    except (RuntimeError, KeyError) as err:
-        raise CheckpointError(f"{run / 'normalizers.pt'}: does not match the recipe ({err})") from None
-    return normalizers
-
-
-def save_region_frequencies(run: Path, regions: torch.Tensor) -> None:
-    """``RUN/regions.json``: the share of the demonstration rows in each region (one-hot ``regions`` [M, R])."""
-    counts = regions.sum(0)
-    write_json({"counts": counts.long().tolist(), "frequencies": (counts / counts.sum()).tolist()},
-               run / "regions.json")
-
-
 def train_run(recipe: Recipe, run: str | Path, demos: TensorDict, *, resume: bool = False,
-              progress: bool = True) -> dict[str, Expert]:
-    """Train every expert of ``recipe`` on ``demos`` into the run directory ``run``; returns the experts."""
+              progress: bool = True, save_every: int = SAVE_EVERY) -> dict[str, Expert]:
+    """Train every expert of ``recipe`` on ``demos`` into the run directory ``run``; returns the experts.
+
+    Without ``resume`` the run's own files (not ``RUN/demos``) are removed first. With it, what is kept and
+    what is retrained is decided (and printed) before anything is written."""
     run = Path(run)
-    run.mkdir(parents=True, exist_ok=True)
-    recipe.save(run / "recipe.yaml")
-    if recipe.source is not None:  # where the recipe came from, for the results JSON
-        (run / "source.txt").write_text(str(recipe.source) + "\n")
-    torch.manual_seed(recipe.seed)
-    synth_feature = normalized_feature(recipe)
-    if resume and (run / "normalizers.pt").exists():
-        normalizers = load_normalizers(run, recipe)
-    else:
-        normalizers = Normalizers.fit(demos, synth_feature, task_info(recipe.task).action_bounds)
-        save_normalizers(run, normalizers)
-    schedule = build_schedule(recipe.diffusion)
     experts = build_networks(recipe)
+    plan = plan_training(recipe, run, demos, resume, experts)
+    for note in plan["notes"]:
+        print(f"resume: {note}", flush=True)
+    run.mkdir(parents=True, exist_ok=True)
+    (run / "TRAINED").unlink(missing_ok=True)
+    if not resume:
+        clear_run(run)
+    own_recipe = recipe.source is not None and Path(recipe.source).resolve() == (run / "recipe.yaml").resolve()
+    recipe.save(run / "recipe.yaml")
+    if recipe.source is not None and not (own_recipe and (run / "source.txt").exists()):
+        (run / "source.txt").write_text(str(recipe.source) + "\n")  # where the recipe came from, for the results
+    normalizers, records, keep, partials = plan["normalizers"], plan["records"], plan["keep"], plan["partials"]
+    for name in (n for n, kept in keep.items() if kept):  # a finished expert needs no in-progress state
+        for stale in (partial_path(run, name, "demos"), partial_path(run, name, "recovery"), stage_path(run, name)):
+            stale.unlink(missing_ok=True)
+    save_normalizers(run, normalizers, plan["demos"])
+    torch.manual_seed(train_seed_of(recipe))
+    schedule = build_schedule(recipe.diffusion)
+    stored_schedule = schedule_record(recipe.diffusion, schedule.betas)
+    recipe_hash = text_hash(recipe.to_yaml())
     specs = typed_experts(recipe)
     base_rows = demo_rows(recipe, demos, normalizers)
     if recipe.selector:  # DP*: the demonstrated share of every region, for `mode: frequency`
         save_region_frequencies(run, base_rows[keys.REGION])
     log = LossLog(run / "train_log.csv")
-    train_seed = recipe.train.get("seed")
-    train_seed = recipe.seed if train_seed is None else int(train_seed)
+    train_seed = train_seed_of(recipe)
+
+    def save(name: str, path: Path | None = None) -> None:
+        save_expert(run, name, experts[name], specs[name], record=records[name], schedule=stored_schedule,
+                    recipe_hash=recipe_hash, path=path)
+
+    def fit(name: str, phase: str, rows, present, seed: int, **kw) -> None:
+        ppath = partial_path(run, name, phase)
+
+        def save_state(state: dict) -> None:
+            atomic_save({"format": CHECKPOINT_FORMAT, "name": name, "record": records[name], "train_state": state,
+                         "diffusion": stored_schedule, "versions": versions(), "recipe_hash": recipe_hash}, ppath)
+
+        fit_expert(experts[name], rows, present, recipe.train_for(name), schedule, seed=seed, desc=name, log=log,
+                   progress=progress, action_normalizer=normalizers.action, resume_from=partials.get((name, phase)),
+                   save_state=save_state, save_every=save_every, **kw)
+
     try:
         # phase 1: the experts that learn from the demonstrations (alone or first)
         for name, spec in specs.items():
-            if resume and expert_path(run, name).exists():
-                load_expert_weights(run, name, experts[name])
+            if keep[name]:
+                load_expert_weights(run, name, experts[name], recipe.diffusion)
                 continue
             sources = data_sources(spec)
             if not any(s["source"] == "demos" for s in sources):
                 continue
+            single = all(s["source"] == "demos" for s in sources)
+            if not single and partials.get((name, "stage")):
+                load_expert_weights(run, name, experts[name], recipe.diffusion, path=stage_path(run, name))
+                continue
             rows, present = merge_rows([base_rows], list(experts[name].conditions), experts[name].condition_dims)
-            fit_expert(experts[name], rows, present, recipe.train_for(name), schedule,
-                       seed=expert_seed(train_seed, name), desc=name, log=log, progress=progress)
-            if all(s["source"] == "demos" for s in sources):
-                save_expert(run, name, experts[name], spec)
+            fit(name, "demos", rows, present, expert_seed(train_seed, name))
+            save(name, None if single else stage_path(run, name))
+            partial_path(run, name, "demos").unlink(missing_ok=True)
         # phase 2: synthesize recovery data, then train (or fine-tune) on every source
         for name, spec in specs.items():
             sources = data_sources(spec)
-            if all(s["source"] == "demos" for s in sources) or (resume and expert_path(run, name).exists()):
+            if all(s["source"] == "demos" for s in sources) or keep[name]:
                 continue
             tables, recovery_rows = [], None
             for i, source in enumerate(sources):
@@ -374,18 +315,21 @@ def train_run(recipe: Recipe, run: str | Path, demos: TensorDict, *, resume: boo
                     continue
                 rows, stats = synthesize_for(recipe, experts, source, demos, normalizers, schedule,
                                              seed=expert_seed(train_seed, f"{name}/recovery{i}"), progress=progress)
-                (run / "recovery").mkdir(exist_ok=True)
                 tables.append(rows)
                 recovery_rows = rows
-                stats_path = run / "recovery" / f"{name}.json"
-                stats_path.write_text(json.dumps({"sources": [stats]}, indent=2))
+                write_json({"sources": [stats]}, run / "recovery" / f"{name}.json")
             rows, present = merge_rows(tables, list(experts[name].conditions), experts[name].condition_dims)
-            fit_expert(experts[name], rows, present, recipe.train_for(name), schedule,
-                       seed=expert_seed(train_seed, name + "/recovery"), desc=name, log=log, progress=progress,
-                       row_weights=source_weights(tables) if len(tables) > 1 else None)
-            save_expert(run, name, experts[name], spec)
+            fit(name, "recovery", rows, present, expert_seed(train_seed, name + "/recovery"),
+                row_weights=source_weights(tables) if len(tables) > 1 else None)
+            save(name)
+            partial_path(run, name, "recovery").unlink(missing_ok=True)
+            stage_path(run, name).unlink(missing_ok=True)
             check_holes(recipe, run, name, experts, recovery_rows, demos, normalizers, schedule,
                         seed=expert_seed(train_seed, name + "/check"))
+    except KeyboardInterrupt:
+        print(f"interrupted: the finished experts and an in-progress checkpoint are in {run / 'experts'}; "
+              "continue with --resume", flush=True)
+        raise
     finally:
         log.close()
     (run / "TRAINED").write_text("ok\n")
@@ -394,13 +338,14 @@ def train_run(recipe: Recipe, run: str | Path, demos: TensorDict, *, resume: boo
 
 def synthesize_for(recipe: Recipe, experts: dict[str, Expert], source: dict, demos: TensorDict,
                    normalizers: Normalizers, schedule: NoiseSchedule, *, seed: int, progress: bool):
-    sampler = build_sampler(source.get("sampler") or recipe.sampler, schedule)
+    sampler = build_sampler(without_corrector(source.get("sampler") or recipe.sampler), schedule)
     feature = recipe.failures["feature"]
     if progress:
         print(f"synthesizing recovery data ({source['states']} states x {source['actions_per_state']} actions)")
     return synthesize(experts, source, demos, feature=feature, action_normalizer=normalizers.action,
                       observation_normalizer=normalizers.observation, sampler=sampler,
-                      action_shape=recipe.action_shape, generator=torch.Generator().manual_seed(seed))
+                      action_shape=recipe.action_shape, generator=torch.Generator().manual_seed(seed),
+                      task=recipe.task)
 
 
 def check_holes(recipe: Recipe, run: Path, name: str, experts: dict[str, Expert], rows: TensorDict,
@@ -412,26 +357,10 @@ def check_holes(recipe: Recipe, run: Path, name: str, experts: dict[str, Expert]
     pick = torch.randint(rows.batch_size[0], (min(samples, rows.batch_size[0]),), generator=g)
     check = hole_ratio(experts[name], experts[source["prior"]], rows[keys.FAILURE_CONDITION][pick],
                        feature=recipe.failures["feature"], demos=demos, delta_z=float(source["delta_z"]),
-                       action_normalizer=normalizers.action, sampler=build_sampler(recipe.sampler, schedule),
-                       action_shape=recipe.action_shape, generator=g, observations=rows[keys.OBSERVATION][pick])
+                       action_normalizer=normalizers.action, sampler=build_sampler(without_corrector(recipe.sampler), schedule),
+                       action_shape=recipe.action_shape, generator=g, observations=rows[keys.OBSERVATION][pick],
+                       task=recipe.task)
     path = run / "recovery" / f"{name}.json"
     record = json.loads(path.read_text()) if path.exists() else {}
     record["check"] = check
-    path.write_text(json.dumps(record, indent=2))
-
-
-def cli_train(args) -> int:
-    from ccdp.data import load_demos
-    from ccdp.recipe import load_recipe
-
-    recipe = load_recipe(args.recipe, overrides=args.set or [], quick=args.quick)
-    run = Path(args.out)
-    demos_dir = Path(args.demos) if args.demos else run / "demos"
-    demos, _ = load_demos(demos_dir, horizon=recipe.horizon.as_dict(), task=recipe.task)
-    if run.exists() and (run / "TRAINED").exists() and not args.resume:
-        from ccdp.errors import CCDPError
-
-        raise CCDPError(f"{run}: already holds a trained run; pass --resume or choose another --out")
-    train_run(recipe, run, demos, resume=args.resume)
-    print(f"trained {len(typed_experts(recipe))} network(s) -> {run}")
-    return 0
+    write_json(record, path)

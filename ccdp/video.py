@@ -152,7 +152,7 @@ class _MiddleFrame:
 
 
 def _load(run_or_path):
-    from ccdp.evaluation import TrainedRun, load_run
+    from ccdp.run import TrainedRun, load_run
 
     return run_or_path if isinstance(run_or_path, TrainedRun) else load_run(run_or_path)
 
@@ -168,7 +168,8 @@ def roll_out_frames(run_or_path, sink: Callable[[np.ndarray], None], *, split: s
     frames, without the held copies; ``rollout``: the TensorDict [1, steps] of ``env.rollout``).
     """
     from ccdp import keys
-    from ccdp.evaluation import build_policy, make_eval_env, policy_seed
+    from ccdp.evaluation import make_eval_env, policy_seed
+    from ccdp.run import build_policy
     from ccdp.tasks import task_info
     from ccdp.tasks.base import SPLITS
 

@@ -369,7 +369,7 @@ def test_composed_exposes_graph_and_experts(experts):
     assert isinstance(composed.graph, Composition) and composed.graph.base == ExpertNode("prior")
     assert composed.in_keys == [keys.NOISY_ACTION, keys.TIMESTEP, keys.OBSERVATION, keys.HISTORY,
                                 keys.FAILURE_FEATURES, keys.FAILURE_MASK]
-    assert composed.out_keys == [keys.EPS]
+    assert composed.out_keys == [keys.EPS, keys.EPS_MIX_SQNORM]
 
 
 def test_foreach_needs_an_expert_taking_the_failure_condition(experts):
@@ -500,3 +500,41 @@ def test_design_compose_in_python_example():
     sampler = DDIMSampler(NoiseSchedule.cosine(100), steps=10)
     actions = sampler.sample(eps, td, action_shape, generator=torch.Generator().manual_seed(0))
     assert actions.shape == (4, 1, 2)
+
+
+def test_composed_module_reports_the_weighted_sum_of_squared_eps():
+    """Σ_i γ_i ‖ε_i‖² beside ε̂, with γ_base = 1 − Σ others, foreach members and masks included (SMC's input)."""
+    from ccdp.experts import build_expert
+
+    torch.manual_seed(0)
+    shape = (2, 3)
+    experts = {
+        "prior": build_expert({"type": "mlp", "conditions": [], "hidden": [16]}, action_shape=shape,
+                              condition_shapes={}),
+        "state": build_expert({"type": "mlp", "conditions": ["observation"], "hidden": [16]}, action_shape=shape,
+                              condition_shapes={"observation": (4,)}),
+        "recovery": build_expert({"type": "mlp", "conditions": ["failure"], "hidden": [16]}, action_shape=shape,
+                                 condition_shapes={"failure": (6,)}),
+    }
+    eps = compose({"base": "prior", "terms": [{"expert": "state", "weight": 0.7},
+                                              {"expert": "recovery", "foreach": "failures", "weight": 1.5}]}, experts)
+    B, N = 3, 2
+    td = TensorDict({keys.NOISY_ACTION: torch.randn(B, *shape), keys.TIMESTEP: torch.tensor([5, 50, 90]),
+                     keys.OBSERVATION: torch.randn(B, 4),
+                     "failures": {"features": torch.randn(B, N, 6),
+                                  "mask": torch.tensor([[True, True], [True, False], [False, False]])}},
+                    batch_size=[B])
+    out = eps(td.clone())
+    sq = lambda e: e.square().flatten(1).sum(1)  # noqa: E731
+    t, a = td[keys.TIMESTEP], td[keys.NOISY_ACTION]
+    e_prior = experts["prior"].predict(a, t, {})
+    e_state = experts["state"].predict(a, t, {"observation": td[keys.OBSERVATION]})
+    for b in range(B):
+        members = td["failures", "features"][b][td["failures", "mask"][b]]
+        n = members.shape[0]
+        e_rec = [experts["recovery"].predict(a[b:b + 1], t[b:b + 1], {"failure": z[None]}) for z in members]
+        gamma_prior = 1 - 0.7 - 1.5 * n
+        expected_eps = gamma_prior * e_prior[b] + 0.7 * e_state[b] + sum(1.5 * e[0] for e in e_rec)
+        expected_q = gamma_prior * sq(e_prior)[b] + 0.7 * sq(e_state)[b] + sum(1.5 * sq(e)[0] for e in e_rec)
+        assert torch.allclose(out[keys.EPS][b], expected_eps, atol=1e-5)
+        assert torch.allclose(out[keys.EPS_MIX_SQNORM][b], expected_q, atol=1e-4)

@@ -2,6 +2,7 @@
 
 import json
 import shutil
+import statistics
 from pathlib import Path
 
 import pytest
@@ -11,7 +12,8 @@ import yaml
 from ccdp.cli import main
 from ccdp.data import load_demos, record_demos, save_demos
 from ccdp.errors import CheckpointError, DataError
-from ccdp.evaluation import TrainedRun, evaluate, load_run
+from ccdp.evaluation import evaluate
+from ccdp.run import TrainedRun, load_run
 from ccdp.recipe import load_recipe
 from ccdp.training import Normalizers, build_networks
 
@@ -68,7 +70,38 @@ def test_results_json_fields(trained_dp):
     assert 0.0 <= result["success_rate"] <= 1.0 and 0.0 <= result["repeat_failure_rate"] <= 1.0
     assert result["mean_attempts"] == pytest.approx(sum(result["attempts"]) / 60)
     assert all(1 <= a <= 3 for a in result["attempts"])
-    assert result["success_by_attempt"][-1] == pytest.approx(result["success_rate"])
+    assert result["split"] == "test" and len(result["scenarios"]) == 60
+    assert set(result["scenarios"][0]) == {"blocked", "start"}  # reach2d's hidden parameters
+    lo, hi = result["success_ci95"]
+    assert lo < result["success_rate"] < hi and hi - lo < 0.3
+    assert result["clipped_steps"] >= 0 and result["diverged_samples"] == 0
+
+
+def test_eval_does_not_depend_on_the_batch_size(trained_dp, tmp_path):
+    texts = []
+    for b in (8, 40):
+        out = tmp_path / f"b{b}.json"
+        assert main(["eval", str(trained_dp), "--episodes", "40", "--batch-size", str(b), "--out", str(out)]) == 0
+        texts.append(out.read_text())
+    assert texts[0] == texts[1]
+
+
+def test_val_split_is_other_scenarios(trained_dp, tmp_path):
+    out = tmp_path / "val.json"
+    assert main(["eval", str(trained_dp), "--episodes", "20", "--split", "val", "--out", str(out)]) == 0
+    val = json.loads(out.read_text())
+    test = json.loads((trained_dp / "results.json").read_text())
+    assert val["split"] == "val" and val["scenarios"] != test["scenarios"][:20]
+
+
+def test_ccdp_repeats_less_than_dp_and_learns_the_hole(trained_dp, tmp_path):
+    """The paper's claim on reach2d: the recovery expert avoids what failed, so CCDP repeats failures less."""
+    assert main(["run", str(tiny_recipe(tmp_path, "ccdp")), "--out", str(tmp_path / "ccdp")]) == 0
+    ccdp = json.loads((tmp_path / "ccdp" / "results.json").read_text())
+    dp = json.loads((trained_dp / "results.json").read_text())
+    hole = json.loads((tmp_path / "ccdp" / "recovery" / "recovery.json").read_text())["check"]["hole_ratio"]
+    assert hole < 0.5, hole
+    assert ccdp["repeat_failure_rate"] < dp["repeat_failure_rate"], (ccdp, dp)
 
 
 def test_eval_cli_matches_run(trained_dp, tmp_path):
@@ -178,10 +211,32 @@ def test_reproduce_writes_table_and_figures(tmp_path):
     shutil.copy(tiny, recipes / "dp.yaml")
     shutil.copy(tiny, recipes / "ccdp.yaml")  # marks reach2d as a reproducible task
     out = tmp_path / "out"
-    assert main(["reproduce", "--out", str(out), "--methods", "dp", "--recipes", str(tmp_path / "recipes")]) == 0
-    result = json.loads((out / "reach2d" / "dp" / "results.json").read_text())
+    args = ["reproduce", "--out", str(out), "--methods", "dp", "--recipes", str(tmp_path / "recipes")]
+    assert main(args + ["--train-seeds", "0,1"]) == 0
+    runs = [json.loads((out / "reach2d" / "dp" / f"seed{k}" / "results.json").read_text()) for k in (0, 1)]
+    rates = [r["success_rate"] for r in runs]
+    mean, std = statistics.fmean(rates), statistics.stdev(rates)
     table = (out / "results.md").read_text()
-    assert f"| reach2d | DP | {100 * result['success_rate']:.0f} |" in table
-    assert (out / "results.csv").read_text().startswith("task,method,episodes")
+    assert f"| reach2d | DP | {100 * mean:.0f} ± {100 * std:.0f} |" in table or (std == 0 and f"| {100 * mean:.0f} |"
+                                                                                    in table), table
+    assert (out / "results.csv").read_text().startswith("task,method,train_seed,split,episodes")
     assert (out / "success_rate.png").read_bytes()[:4] == b"\x89PNG"
-    assert main(["reproduce", "--out", str(out), "--methods", "dp", "--recipes", str(tmp_path / "recipes")]) == 2
+    assert main(args + ["--train-seeds", "0,1"]) == 2  # refuses to retrain over finished runs
+
+
+def test_deployment_api_as_the_readme_shows(trained_dp):
+    """CCDPPolicy.from_run / reset / select_action / record_outcome, driving the env by hand."""
+    from ccdp.policy import CCDPPolicy
+    from ccdp.tasks import make_env
+
+    policy = CCDPPolicy.from_run(trained_dp, device="cpu")
+    env = make_env("reach2d", batch_size=4, split="val")
+    observation_td = env.reset()
+    policy.reset()
+    action = policy.select_action(observation_td)
+    assert action.shape == (4, 2)
+    out = env.step(observation_td.set("action", action.unsqueeze(1)))
+    policy.record_outcome(failed=out["next", "failure"].reshape(4))
+    assert policy.memory.fill(observation_td.clone())["failures", "mask"].sum() == out["next", "failure"].sum()
+    single = policy.select_action(env.reset()[0])  # an unbatched observation gives one waypoint
+    assert single.shape == (2,)

@@ -58,7 +58,7 @@ def test_training_records_region_shares_that_frequency_mode_needs(tmp_path):
 
     from ccdp.data import record_demos
     from ccdp.errors import CheckpointError
-    from ccdp.evaluation import TrainedRun, _region_frequencies
+    from ccdp.run import TrainedRun, _region_frequencies
     from ccdp.recipe import load_recipe
     from ccdp.training import demo_rows, save_region_frequencies, Normalizers
 

@@ -13,7 +13,7 @@ import imageio.v2 as iio  # noqa: E402
 from ccdp import keys  # noqa: E402
 from ccdp.data import record_demos  # noqa: E402
 from ccdp.errors import CCDPError  # noqa: E402
-from ccdp.evaluation import TrainedRun  # noqa: E402
+from ccdp.run import TrainedRun  # noqa: E402
 from ccdp.recipe import load_recipe  # noqa: E402
 from ccdp.tasks import make_env  # noqa: E402
 from ccdp.training import Normalizers, build_networks  # noqa: E402
@@ -50,7 +50,8 @@ def test_record_episode_writes_a_decodable_mp4_with_motion(untrained_run, tmp_pa
 
 def test_the_video_replays_the_scored_episode(untrained_run):
     """The episode rolled out under the frame hook is the one the evaluation's collector scores."""
-    from ccdp.evaluation import build_policy, collect_episodes, make_eval_env, policy_seed
+    from ccdp.evaluation import collect_episodes, make_eval_env, policy_seed
+    from ccdp.run import build_policy
 
     frames = []
     info = roll_out_frames(untrained_run, frames.append, episode=2, fps=FPS, width=W, height=H)

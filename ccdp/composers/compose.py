@@ -18,6 +18,11 @@ Evaluation, per call (one denoising step):
   for that term, i.e. the term contributes 0 there. ``nonfinite="propagate"``
   turns the guard off.
 - A missing ``failures`` entry in the tensordict means no failures.
+
+Beside ε̂ = Σ_i γ_i ε_i (γ_base = 1 − Σ of the other coefficients) the module
+writes ``keys.EPS_MIX_SQNORM`` = Σ_i γ_i ‖ε_i‖² per row [B], computed with the
+same coefficients, nesting and foreach scatter as ε̂ (no extra network call):
+the SMC corrector's Feynman–Kac weights need it (ccdp/diffusion/correctors.py).
 """
 
 from __future__ import annotations
@@ -103,44 +108,50 @@ class _GraphEps(nn.Module):
     def expert(self, name: str) -> nn.Module:
         return self.expert_list[self.index[name]]
 
-    def forward(self, *tensors: torch.Tensor | None) -> torch.Tensor:
+    def forward(self, *tensors: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """-> (ε̂ [B, L, D], Σ_i γ_i ‖ε_i‖² [B])."""
         values = dict(zip(self.input_names, tensors))
         root = _Scope(values)
         return self.node_eps(self.graph, root)
 
-    # -- evaluation ---------------------------------------------------------
+    # -- evaluation: every value is a pair (ε [B, ...], Σγ‖ε‖² [B]) ---------------------------------
 
-    def node_eps(self, node: Node, scope: _Scope) -> torch.Tensor:
+    def node_eps(self, node: Node, scope: _Scope) -> tuple[torch.Tensor, torch.Tensor]:
         if isinstance(node, ExpertNode):
             return self.expert_eps(node.name, scope)
-        base = self.node_eps(node.base, scope)
-        out = base
+        base, base_q = self.node_eps(node.base, scope)
+        out, out_q = base, base_q
         for term in node.terms:
             if term.foreach is None:
-                diff = self.guard(self.node_eps(term.node, scope) - base)
+                eps, q = self.node_eps(term.node, scope)
+                diff, finite = self.guard(eps - base, with_mask=True)
+                diff_q = _keep(q - base_q, finite)
             else:
-                diff = self.foreach_diff(term, scope, base)
-            out = out + self.scale(term, scope, diff)
-        return out
+                diff, diff_q = self.foreach_diff(term, scope, base, base_q)
+            factor = self.factor(term, scope)
+            out, out_q = out + _times(diff, factor), out_q + _times(diff_q, factor)
+        return out, out_q
 
-    def expert_eps(self, name: str, scope: _Scope) -> torch.Tensor:
+    def expert_eps(self, name: str, scope: _Scope) -> tuple[torch.Tensor, torch.Tensor]:
         if name in scope.cache:
             return scope.cache[name]
         expert = self.expert(name)
         if scope.parent is not None and not scope.bound.intersection(("condition", c) for c in expert.conditions):
-            eps = self.expert_eps(name, scope.parent)[scope.index]
+            eps, q = self.expert_eps(name, scope.parent)
+            value = eps[scope.index], q[scope.index]
         else:
             conditions = {c: scope.get(("condition", c)) for c in expert.conditions}
             eps = expert.predict(scope.get(_ACTION), scope.get(_TIMESTEP), conditions)
-        scope.cache[name] = eps
-        return eps
+            value = eps, eps.square().flatten(1).sum(1)
+        scope.cache[name] = value
+        return value
 
-    def foreach_diff(self, term: Term, scope: _Scope, base: torch.Tensor) -> torch.Tensor:
-        """Σ_i (ε_term(z_i) − ε_base) over the valid members i, per element: one batched call."""
+    def foreach_diff(self, term: Term, scope: _Scope, base: torch.Tensor, base_q: torch.Tensor):
+        """Σ_i (ε_term(z_i) − ε_base) over the valid members i, per element: one batched call (and its Σγ‖ε‖²)."""
         members = FOREACH_SETS[term.foreach]
         features = scope.get(("set", term.foreach, "features"))
         if features is None or features.shape[1] == 0:
-            return torch.zeros_like(base)
+            return torch.zeros_like(base), torch.zeros_like(base_q)
         batch, size = features.shape[:2]
         mask = scope.get(("set", term.foreach, "mask"))
         if mask is None:
@@ -148,27 +159,26 @@ class _GraphEps(nn.Module):
         mask = mask.to(torch.bool)
         valid = mask.reshape(-1).nonzero().squeeze(1)
         if valid.numel() == 0:
-            return torch.zeros_like(base)
+            return torch.zeros_like(base), torch.zeros_like(base_q)
         rows = torch.div(valid, size, rounding_mode="floor")
         bound = {("condition", members.condition): features.flatten(0, 1)[valid]}
-        member_eps = self.node_eps(term.node, _Scope(bound, parent=scope, index=rows))
-        diff = self.guard(member_eps - base[rows])
+        member_eps, member_q = self.node_eps(term.node, _Scope(bound, parent=scope, index=rows))
+        diff, finite = self.guard(member_eps - base[rows], with_mask=True)
         total = torch.zeros_like(base).index_add_(0, rows, diff)
-        if term.reduce == "mean":
-            count = mask.sum(dim=1).clamp(min=1).to(total.dtype)
-            total = total / count.reshape(-1, *(1,) * (total.ndim - 1))
-        return total
+        total_q = torch.zeros_like(base_q).index_add_(0, rows, _keep(member_q - base_q[rows], finite))
+        if term.reduce == "mean":  # divide by the members that contributed: valid (mask) and finite
+            contributed = finite.to(total.dtype) if finite is not None else total.new_ones(rows.shape[0])
+            count = total.new_zeros(batch).index_add_(0, rows, contributed).clamp(min=1)
+            total, total_q = _times(total, 1.0 / count), total_q / count
+        return total, total_q
 
-    def scale(self, term: Term, scope: _Scope, diff: torch.Tensor) -> torch.Tensor:
-        """s·w·diff, with w per batch element where the weight varies."""
+    def factor(self, term: Term, scope: _Scope) -> float | torch.Tensor:
+        """s·w: a number, or [B] where the weight varies per batch element."""
         if isinstance(term.weight, ConstantWeight):
-            factor = term.sign * term.weight.weight
-            return diff if factor == 1.0 else diff * factor
+            return term.sign * term.weight.weight
         has_failure = self.has_failure(scope) if term.weight.needs_failures else None
         weight = term.weight.value(WeightContext(scope.get(_TIMESTEP), has_failure, self.num_train_steps))
-        if isinstance(weight, torch.Tensor):
-            weight = weight.to(diff.dtype).reshape(-1, *(1,) * (diff.ndim - 1))
-        return diff * (term.sign * weight)
+        return term.sign * weight
 
     def has_failure(self, scope: _Scope) -> torch.Tensor | None:
         """[B] bool: whether each element of ``scope`` has at least one valid failure."""
@@ -182,14 +192,27 @@ class _GraphEps(nn.Module):
             scope.cache[_HAS_FAILURE] = value
         return scope.cache[_HAS_FAILURE]
 
-    def guard(self, diff: torch.Tensor) -> torch.Tensor:
-        """Zero (= use the base) for the batch elements where ``diff`` is not finite."""
-        if self.nonfinite == "propagate":
-            return diff
-        if diff.device.type == "cpu" and math.isfinite(diff.sum().item()):
-            return diff  # the common case in one reduction (a NaN or inf anywhere makes the sum non-finite)
+    def guard(self, diff: torch.Tensor, with_mask: bool = False):
+        """Zero (= use the base) for the batch elements where ``diff`` is not finite.
+
+        ``with_mask``: also return which elements were kept ([B] bool; None when all were)."""
+        if self.nonfinite == "propagate" or (diff.device.type == "cpu" and math.isfinite(diff.sum().item())):
+            return (diff, None) if with_mask else diff  # the common case in one reduction (NaN/inf -> non-finite)
         finite = torch.isfinite(diff).flatten(1).all(dim=1)
-        return torch.where(finite.reshape(-1, *(1,) * (diff.ndim - 1)), diff, diff.new_zeros(()))
+        out = torch.where(finite.reshape(-1, *(1,) * (diff.ndim - 1)), diff, diff.new_zeros(()))
+        return (out, finite) if with_mask else out
+
+
+def _times(value: torch.Tensor, factor: float | torch.Tensor) -> torch.Tensor:
+    """``value`` [B, ...] × ``factor`` (a number or [B])."""
+    if not isinstance(factor, torch.Tensor):
+        return value if factor == 1.0 else value * factor
+    return value * factor.to(value.dtype).reshape(-1, *(1,) * (value.ndim - 1))
+
+
+def _keep(value: torch.Tensor, finite: torch.Tensor | None) -> torch.Tensor:
+    """``value`` [B] zeroed where the guard replaced the term by the base (``finite`` False)."""
+    return value if finite is None else torch.where(finite, value, value.new_zeros(()))
 
 
 class ComposedEps(TensorDictModule):
@@ -197,7 +220,7 @@ class ComposedEps(TensorDictModule):
 
     Reads ``keys.NOISY_ACTION``, ``keys.TIMESTEP``, the condition keys its experts
     read (outside ``foreach``), and ``keys.FAILURE_FEATURES`` / ``keys.FAILURE_MASK``
-    when a term needs them; writes ``keys.EPS``.
+    when a term needs them; writes ``keys.EPS`` and ``keys.EPS_MIX_SQNORM``.
 
     Attributes:
         graph: the parsed root node.
@@ -207,7 +230,7 @@ class ComposedEps(TensorDictModule):
     module: _GraphEps
 
     def __init__(self, graph_eps: _GraphEps, in_keys: list):
-        super().__init__(graph_eps, in_keys=in_keys, out_keys=[keys.EPS])
+        super().__init__(graph_eps, in_keys=in_keys, out_keys=[keys.EPS, keys.EPS_MIX_SQNORM])
 
     @property
     def graph(self) -> Node:
@@ -222,7 +245,7 @@ class ComposedEps(TensorDictModule):
 
     def eps_from(self, td: TensorDictBase) -> torch.Tensor:
         """The composed ε for ``td`` without writing it."""
-        return self.module(*[td.get(key, None) for key in self.in_keys])
+        return self.module(*[td.get(key, None) for key in self.in_keys])[0]
 
     def __repr__(self) -> str:
         return f"ComposedEps({self.formula()!r}, in_keys={self.in_keys})"

@@ -18,7 +18,7 @@ from ccdp.diffusion.schedule import NoiseSchedule
 from ccdp.errors import RecipeError
 
 __all__ = ["NoiseSchedule", "Sampler", "StepOutput", "DDPMSampler", "DDIMSampler", "draw_normal", "Corrector",
-           "SMCCorrector", "LangevinCorrector", "build_schedule", "build_sampler", "build_corrector"]
+           "SMCCorrector", "LangevinCorrector", "build_schedule", "build_sampler", "without_corrector", "build_corrector"]
 
 # name -> (constructor, {option: default}) ; options are passed on by keyword.
 SCHEDULES = {
@@ -127,3 +127,9 @@ def build_sampler(spec: Mapping, schedule: NoiseSchedule) -> Sampler:
                           "deterministic, so resampled particles would stay copies; use eta > 0 or ddpm",
                           key="sampler.corrector")
     return constructor(schedule, **options, corrector=corrector)
+
+
+def without_corrector(spec: Mapping) -> dict:
+    """A sampler spec without its ``corrector``: recovery synthesis and the hole check sample single
+    experts or the prior+state composition, where an SMC corrector would cost K× and correct nothing."""
+    return {k: v for k, v in spec.items() if k != "corrector"}

@@ -4,14 +4,8 @@ Built-in types (``type:`` in a recipe): ``mlp`` and ``unet``. User code adds
 more with :func:`register_expert`.
 """
 
-from ccdp.experts.base import (
-    Expert,
-    ExpertView,
-    build_expert,
-    build_experts,
-    register_expert,
-    registered_experts,
-)
+from ccdp.experts.base import Expert, ExpertView
+from ccdp.experts.registry import build_expert, build_experts, register_expert, registered_experts
 from ccdp.experts.normalizer import Normalizer
 
 # Importing the built-ins registers them.

@@ -16,8 +16,7 @@ recovery expert ε_z (only ``failure`` present) — so that the differences
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import torch
@@ -27,14 +26,22 @@ from torch import nn
 from ccdp import keys
 from ccdp.errors import RecipeError
 from ccdp.experts.normalizer import Normalizer
-
-#: Spec keys every expert type accepts.
-COMMON_SPEC_KEYS = ("type", "conditions", "condition_dropout", "nullable", "name")
-#: Spec keys that are not about the architecture (data, training, views); factories ignore them.
-NON_ARCHITECTURE_KEYS = ("data", "train", "from", "residual")
-
-ExpertFactory = Callable[[dict, tuple, dict], "Expert"]
-_REGISTRY: dict[str, ExpertFactory] = {}
+from ccdp.experts.spec import (  # noqa: F401  (re-exported: factories import them from here too)
+    COMMON_SPEC_KEYS,
+    NON_ARCHITECTURE_KEYS,
+    _flat_dim,
+    check_action_shape,
+    check_spec_keys,
+    net_condition_dims,
+    spec_bool,
+    spec_choice,
+    spec_condition_dropout,
+    spec_condition_names,
+    spec_conditions,
+    spec_int,
+    spec_int_list,
+    spec_nullable,
+)
 
 
 # --------------------------------------------------------------------------- core
@@ -67,6 +74,37 @@ class ExpertCore(nn.Module):
         self.normalizers = nn.ModuleDict({c: Normalizer(d) for c, d in self.condition_dims.items()})
         self.action_shape = tuple(int(s) for s in action_shape) if action_shape else None
         self.action_normalizer = Normalizer(self.action_shape[-1]) if self.action_shape else None
+
+    def complete(self, condition_shapes: Mapping[str, Any], action_shape: Sequence[int]) -> None:
+        """Fill in what a plain ``Expert(net, conditions=[...])`` (the README's plugin factory) leaves out:
+        the width and :class:`Normalizer` of every condition given a shape here, and the action normalizer.
+        A normalizer the factory made itself is kept. Always called by :func:`build_expert`, so a checkpoint
+        of such an expert has the same state-dict keys on load as on save."""
+        for c in self.conditions:
+            if c not in self.condition_dims and c in condition_shapes:
+                self.condition_dims[c] = _flat_dim(condition_shapes[c])
+            if c in self.condition_dims and c not in self.normalizers:
+                self.normalizers[c] = Normalizer(self.condition_dims[c])
+        if self.action_normalizer is None:
+            self.action_shape = tuple(int(s) for s in action_shape)
+            self.action_normalizer = Normalizer(self.action_shape[-1])
+
+    def set_action_normalizer(self, normalizer: Normalizer) -> None:
+        """Take the run's action normalizer (its low/high) and re-derive what depends on it."""
+        if self.action_normalizer is None:
+            self.action_normalizer = Normalizer(normalizer.low.shape[-1])
+        self.action_normalizer.load_state_dict(normalizer.state_dict())
+        self.sync_offset_space()
+
+    def sync_offset_space(self) -> None:
+        """A net with an ``offset_from`` condition index (the MLP's ``offset_from``) gets the map from that
+        condition's normalized space to the action-normalized one (call after fitting the normalizers)."""
+        index = getattr(self.net, "offset_from", None)
+        if index is None or not hasattr(self.net, "set_offset_space") or self.action_normalizer is None:
+            return
+        condition = self.conditions[index]
+        if condition in self.normalizers:
+            self.net.set_offset_space(self.normalizers[condition], self.action_normalizer)
 
     def condition_input(
         self,
@@ -356,201 +394,3 @@ class ExpertView(_ExpertLike):
 
     def __repr__(self) -> str:
         return f"ExpertView(name={self.name!r}, base={self.base.name!r}, conditions={list(self.conditions)})"
-
-
-# --------------------------------------------------------------------------- registry
-
-
-def register_expert(name: str) -> Callable[[ExpertFactory], ExpertFactory]:
-    """Registers ``factory(spec: dict, action_shape: tuple, condition_shapes: dict) -> Expert``
-    under ``name``, the ``type`` recipes use."""
-
-    def decorate(factory: ExpertFactory) -> ExpertFactory:
-        known = _REGISTRY.get(name)
-        if known is not None and getattr(known, "__qualname__", None) != getattr(factory, "__qualname__", None):
-            raise ValueError(f"expert type {name!r} is already registered by {known!r}")
-        _REGISTRY[name] = factory
-        return factory
-
-    return decorate
-
-
-def registered_experts() -> list[str]:
-    """Names of the registered expert types, sorted."""
-    return sorted(_REGISTRY)
-
-
-def build_expert(
-    spec: Mapping[str, Any],
-    *,
-    action_shape: Sequence[int],
-    condition_shapes: Mapping[str, Any] | None = None,
-    name: str | None = None,
-) -> Expert:
-    """Builds the expert a recipe entry describes, e.g.
-    ``{"type": "mlp", "conditions": ["observation"], "hidden": [256, 512, 1024]}``.
-
-    Errors are :class:`RecipeError` with the key relative to the entry (``type``,
-    ``conditions``, ``hidden``, …). Nullable when ``condition_dropout > 0`` or ``nullable: true``.
-    """
-    spec = _as_dict(spec)
-    action_shape = check_action_shape(action_shape)
-    condition_shapes = dict(condition_shapes or {})
-    kind = spec.get("type")
-    if kind is None:
-        raise RecipeError(f"missing 'type' (known: {', '.join(registered_experts())})", key="type")
-    if not isinstance(kind, str) or kind not in _REGISTRY:
-        raise RecipeError(f"unknown expert type {kind!r} (known: {', '.join(registered_experts())})", key="type")
-    spec_conditions(spec, condition_shapes)
-    dropout = spec_condition_dropout(spec)
-    expert = _REGISTRY[kind](spec, action_shape, condition_shapes)
-    if not isinstance(expert, Expert):
-        raise TypeError(f"the factory of expert type {kind!r} returned {type(expert).__name__}, not an Expert")
-    expert.name = name if name is not None else spec.get("name", expert.name)
-    expert.condition_dropout = dropout
-    if expert.core.action_normalizer is None:
-        expert.core.action_shape = action_shape
-        expert.core.action_normalizer = Normalizer(action_shape[-1])
-    return expert
-
-
-def build_experts(
-    specs: Mapping[str, Mapping[str, Any]],
-    *,
-    action_shape: Sequence[int],
-    condition_shapes: Mapping[str, Any] | None = None,
-) -> dict[str, Expert | ExpertView]:
-    """Builds a recipe's ``experts:`` section; ``{from: NAME, conditions: [...]}`` entries become
-    :class:`ExpertView` s of expert NAME. Error keys are relative to the section (``prior.from``)."""
-    built: dict[str, Expert | ExpertView] = {}
-    for name, spec in specs.items():
-        spec = _as_dict(spec, key=name)
-        if "from" in spec:
-            continue
-        try:
-            built[name] = build_expert(spec, action_shape=action_shape, condition_shapes=condition_shapes, name=name)
-        except RecipeError as err:
-            raise err.located(prefix=name) from None
-    for name, spec in specs.items():
-        spec = _as_dict(spec, key=name)
-        if "from" not in spec:
-            continue
-        source = spec["from"]
-        try:
-            check_spec_keys(spec, ("from", "conditions", "name"), kind="expert view")
-            if not isinstance(source, str) or source not in built:
-                if isinstance(source, str) and source in specs:
-                    raise RecipeError(f"{source!r} is itself a view; a view must name a built expert", key="from")
-                raise RecipeError(
-                    f"unknown expert {source!r} (known: {', '.join(sorted(built))})", key="from"
-                )
-            conditions = spec_condition_names(spec)
-            built[name] = ExpertView(built[source], conditions, name=name)
-        except RecipeError as err:
-            raise err.located(prefix=name) from None
-    return {name: built[name] for name in specs}
-
-
-# --------------------------------------------------------------------------- spec helpers (for factories)
-
-
-def check_action_shape(action_shape: Sequence[int]) -> tuple[int, int]:
-    """``(L, D)`` as positive ints."""
-    shape = tuple(action_shape)
-    if len(shape) != 2 or not all(isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in shape):
-        raise RecipeError(f"action_shape must be (L, D) with positive ints, got {shape}")
-    return shape  # type: ignore[return-value]
-
-
-def check_spec_keys(spec: Mapping[str, Any], allowed: Iterable[str], kind: str) -> None:
-    """Raises on a key outside ``allowed``, ``COMMON_SPEC_KEYS`` and ``NON_ARCHITECTURE_KEYS``."""
-    allowed = set(allowed) | set(COMMON_SPEC_KEYS) | set(NON_ARCHITECTURE_KEYS)
-    for key in spec:
-        if key not in allowed:
-            raise RecipeError(f"unknown key {key!r} for {kind} (known: {', '.join(sorted(allowed))})", key=str(key))
-
-
-def spec_condition_names(spec: Mapping[str, Any]) -> list[str]:
-    """The ``conditions`` list of a spec (default empty), checked to be a list of strings."""
-    conditions = spec.get("conditions", [])
-    if conditions is None:
-        return []
-    if isinstance(conditions, str) or not isinstance(conditions, Sequence):
-        raise RecipeError(f"conditions must be a list of names, got {conditions!r}", key="conditions")
-    for i, c in enumerate(conditions):
-        if not isinstance(c, str):
-            raise RecipeError(f"a condition name must be a string, got {c!r}", key=f"conditions[{i}]")
-    return list(conditions)
-
-
-def spec_conditions(spec: Mapping[str, Any], condition_shapes: Mapping[str, Any]) -> list[str]:
-    """``spec_condition_names``, each of which must have a shape in ``condition_shapes``."""
-    conditions = spec_condition_names(spec)
-    for c in conditions:
-        if c not in condition_shapes:
-            known = ", ".join(sorted(condition_shapes)) or "none"
-            raise RecipeError(f"condition {c!r} is not provided here (provided: {known})", key="conditions")
-    return conditions
-
-
-def spec_condition_dropout(spec: Mapping[str, Any]) -> float:
-    value = spec.get("condition_dropout", 0.0)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= float(value) < 1.0:
-        raise RecipeError(f"condition_dropout must be a number in [0, 1), got {value!r}", key="condition_dropout")
-    return float(value)
-
-
-def spec_nullable(spec: Mapping[str, Any]) -> bool:
-    """Whether the expert takes null conditions: ``condition_dropout > 0`` or ``nullable: true``."""
-    return spec_bool(spec, "nullable", False) or spec_condition_dropout(spec) > 0
-
-
-def spec_int(spec: Mapping[str, Any], key: str, default: int, minimum: int = 1) -> int:
-    value = spec.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise RecipeError(f"{key} must be an integer >= {minimum}, got {value!r}", key=key)
-    return value
-
-
-def spec_int_list(spec: Mapping[str, Any], key: str, default: Sequence[int]) -> list[int]:
-    value = spec.get(key, default)
-    if isinstance(value, str) or not isinstance(value, Sequence) or len(value) == 0:
-        raise RecipeError(f"{key} must be a non-empty list of positive integers, got {value!r}", key=key)
-    for i, v in enumerate(value):
-        if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
-            raise RecipeError(f"{key} must hold positive integers, got {v!r}", key=f"{key}[{i}]")
-    return list(value)
-
-
-def spec_bool(spec: Mapping[str, Any], key: str, default: bool) -> bool:
-    value = spec.get(key, default)
-    if not isinstance(value, bool):
-        raise RecipeError(f"{key} must be true or false, got {value!r}", key=key)
-    return value
-
-
-def spec_choice(spec: Mapping[str, Any], key: str, default: str, choices: Iterable[str]) -> str:
-    choices = list(choices)
-    value = spec.get(key, default)
-    if value not in choices:
-        raise RecipeError(f"unknown {key} {value!r} (known: {', '.join(choices)})", key=key)
-    return value
-
-
-def net_condition_dims(conditions: Sequence[str], condition_shapes: Mapping[str, Any], nullable: bool) -> list[int]:
-    """Width of each condition as the net receives it: ``d_c``, plus 1 (the presence flag) if nullable."""
-    return [_flat_dim(condition_shapes[c]) + int(nullable) for c in conditions]
-
-
-def _flat_dim(shape: Any) -> int:
-    dims = (shape,) if isinstance(shape, int) else tuple(shape)
-    dim = math.prod(int(d) for d in dims)
-    if dim <= 0:
-        raise ValueError(f"a condition needs at least one value per sample, got shape {shape!r}")
-    return dim
-
-
-def _as_dict(spec: Any, key: str | None = None) -> dict:
-    if not isinstance(spec, Mapping):
-        raise RecipeError(f"an expert entry must be a mapping, got {spec!r}", key=key)
-    return dict(spec)

@@ -7,7 +7,8 @@ every hidden layer through FiLM (``conditioning: film``).
 
 ``offset_from: failure`` (for a recovery expert whose key feature is the action chunk
 itself) also feeds the net the offset a^k − z between the noisy chunk and that
-condition, so that "stay away from z" is a function of one vector (a hole is a
+condition, both in the action-normalized space (z is mapped there from its own normalizer's
+space, see :meth:`MLPDenoiser.set_offset_space`; a zero offset means a^k equals z), so that "stay away from z" is a function of one vector (a hole is a
 radial function of the offset) rather than of two the net must learn to subtract.
 """
 
@@ -23,7 +24,6 @@ from ccdp.experts.base import (
     Expert,
     check_spec_keys,
     net_condition_dims,
-    register_expert,
     spec_bool,
     spec_choice,
     spec_conditions,
@@ -32,6 +32,7 @@ from ccdp.experts.base import (
     spec_nullable,
 )
 from ccdp.errors import RecipeError
+from ccdp.experts.registry import register_expert
 from ccdp.experts.embeddings import ACTIVATIONS, FiLM, TimeEmbedding
 
 CONDITIONING = ("concat", "film")
@@ -71,6 +72,11 @@ class MLPDenoiser(nn.Module):
         self.conditioning = conditioning
         action_dim = self.action_shape[0] * self.action_shape[1]
         self.offset_from = offset_from
+        # z as the net receives it (normalized by the expert's condition normalizer) -> the noisy action's
+        # space (normalized by the action normalizer): z_a = offset_scale * z + offset_shift, set by
+        # ExpertCore.sync_offset_space once both normalizers are fitted (identity until then)
+        self.register_buffer("offset_scale", torch.ones(action_dim if offset_from is not None else 0))
+        self.register_buffer("offset_shift", torch.zeros(action_dim if offset_from is not None else 0))
         context_dim = time_embed + sum(condition_dims) + (action_dim if offset_from is not None else 0)
         self.time_embedding = TimeEmbedding(time_embed)
         first = action_dim + (context_dim if conditioning == "concat" else 0)
@@ -83,10 +89,27 @@ class MLPDenoiser(nn.Module):
             nn.init.zeros_(self.out.weight)
             nn.init.zeros_(self.out.bias)
 
+    def offset(self, flat_action: torch.Tensor, condition: torch.Tensor) -> torch.Tensor:
+        """a^k − z [B, L·D], both in the action-normalized space (``condition``: as the net receives it)."""
+        width = flat_action.shape[1]
+        return flat_action - (condition[:, :width] * self.offset_scale + self.offset_shift)
+
+    def set_offset_space(self, condition_normalizer, action_normalizer) -> None:
+        """Map z from its condition normalizer's [-1, 1] to the action normalizer's (repeated per waypoint)."""
+        if self.offset_from is None:
+            return
+        L = self.action_shape[0]
+        lf, hf = condition_normalizer.low, condition_normalizer.high
+        la, ha = action_normalizer.low.repeat(L), action_normalizer.high.repeat(L)
+        with torch.no_grad():  # z = (c + 1)/2 (hf − lf) + lf;  z_a = 2 (z − la)/(ha − la) − 1
+            scale = (hf - lf) / (ha - la)
+            self.offset_scale.copy_(scale)
+            self.offset_shift.copy_(scale + 2 * (lf - la) / (ha - la) - 1)
+
     def forward(self, noisy_action: torch.Tensor, t: torch.Tensor, *conditions: torch.Tensor) -> torch.Tensor:
         batch = noisy_action.shape[0]
         h = noisy_action.reshape(batch, -1)
-        offsets = [] if self.offset_from is None else [h - conditions[self.offset_from][:, : h.shape[1]]]
+        offsets = [] if self.offset_from is None else [self.offset(h, conditions[self.offset_from])]
         context = torch.cat([self.time_embedding(t), *conditions, *offsets], dim=-1)
         if self.films is None:
             h = torch.cat([h, context], dim=-1)

@@ -23,12 +23,12 @@ from ccdp.experts.base import (
     Expert,
     check_spec_keys,
     net_condition_dims,
-    register_expert,
     spec_conditions,
     spec_int,
     spec_int_list,
     spec_nullable,
 )
+from ccdp.experts.registry import register_expert
 from ccdp.experts.embeddings import FiLM, TimeEmbedding
 
 

@@ -27,7 +27,7 @@ graph:
 failures: {feature: action, delta_z: 0.16, max_failures: 30}
 diffusion: {schedule: cosine, steps: 100}
 sampler: {type: ddpm}
-train: {epochs: 100, steps: 3000, batch_size: 1024, lr: 1.0e-3}
+train: {steps: 3000, batch_size: 1024, lr: 1.0e-3}
 eval: {episodes: 100, max_attempts: 30, batch_size: 100}
 quick:
   demos: {episodes: 1000}

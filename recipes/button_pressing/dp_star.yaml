@@ -4,7 +4,7 @@
 # 5 x 5: a bin (0.2 x 0.2) is about the press footprint (a disc of radius 0.125, diameter 0.25),
 # so one press covers most of its bin, and 25 bins fit in the 30-press budget (36 bins of k = 6 do
 # not). With targets uniform in their bin this search finds the button in 84 % of scenarios
-# (k = 4: 81 %, k = 6: 85 %; a Monte Carlo of the ideal selector, see the report).
+# (k = 4: 81 %, k = 6: 85 %; a Monte Carlo of the ideal selector that ships with no script here).
 task: button_pressing
 method: dp_star
 seed: 0
@@ -17,7 +17,7 @@ failures: {feature: region, delta_z: 0.16}   # delta_z: only for measuring repea
 selector: {type: region, regions: grid, bins: [5, 5], mode: uniform}
 diffusion: {schedule: cosine, steps: 100}
 sampler: {type: ddpm}
-train: {epochs: 100, steps: 3000, batch_size: 1024, lr: 1.0e-3}
+train: {steps: 3000, batch_size: 1024, lr: 1.0e-3}
 eval: {episodes: 100, max_attempts: 30, batch_size: 100}
 quick:
   demos: {episodes: 1000}

@@ -30,9 +30,8 @@ graph:
 failures: {feature: action, delta_z: 0.3, max_failures: 8}
 diffusion: {schedule: cosine, steps: 100}
 sampler: {type: ddpm}
-train: {steps: 1500, batch_size: 256, lr: 3.0e-3}   # Table I: 100 epochs, batch 32 (see README: too noisy here)
+train: {steps: 1500, batch_size: 256, lr: 3.0e-3}   # Table I trains 100 epochs of batch 32; we train by steps
 eval: {episodes: 100, max_attempts: 5, batch_size: 100}
 quick:
   demos: {episodes: 200}
-  train: {epochs: 50}
   eval: {episodes: 100}

@@ -25,7 +25,7 @@ graph:
 failures: {feature: action, delta_z: 0.3, max_failures: 8}
 diffusion: {schedule: cosine, steps: 100}
 sampler: {type: ddpm}
-train: {epochs: 1, steps: 3000, batch_size: 256, lr: 1.0e-2}
+train: {steps: 3000, batch_size: 256, lr: 1.0e-2}
 eval: {episodes: 100, max_attempts: 3, batch_size: 100}
 quick:
   demos: {episodes: 200}

@@ -12,7 +12,7 @@ failures: {feature: region}
 selector: {type: region, regions: labels, mode: uniform}
 diffusion: {schedule: cosine, steps: 100}
 sampler: {type: ddpm}
-train: {epochs: 1, steps: 3000, batch_size: 256, lr: 1.0e-2}
+train: {steps: 3000, batch_size: 256, lr: 1.0e-2}
 eval: {episodes: 100, max_attempts: 3, batch_size: 100}
 quick:
   demos: {episodes: 200}

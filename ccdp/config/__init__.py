@@ -1,0 +1,1 @@
+"""Recipe configuration: the checks every recipe value and command-line number goes through."""

@@ -1,0 +1,102 @@
+"""The expert registry: ``@register_expert("name")`` factories, and building the experts a recipe names."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+from ccdp.errors import RecipeError
+from ccdp.experts.base import Expert, ExpertView
+from ccdp.experts.spec import (_as_dict, check_action_shape, check_spec_keys, spec_condition_dropout,
+                               spec_condition_names, spec_conditions)
+
+ExpertFactory = Callable[[dict, tuple, dict], Expert]
+_REGISTRY: dict[str, ExpertFactory] = {}
+
+
+def register_expert(name: str) -> Callable[[ExpertFactory], ExpertFactory]:
+    """Registers ``factory(spec: dict, action_shape: tuple, condition_shapes: dict) -> Expert``
+    under ``name``, the ``type`` recipes use."""
+
+    def decorate(factory: ExpertFactory) -> ExpertFactory:
+        known = _REGISTRY.get(name)
+        if known is not None and getattr(known, "__qualname__", None) != getattr(factory, "__qualname__", None):
+            raise ValueError(f"expert type {name!r} is already registered by {known!r}")
+        _REGISTRY[name] = factory
+        return factory
+
+    return decorate
+
+
+def registered_experts() -> list[str]:
+    """Names of the registered expert types, sorted."""
+    return sorted(_REGISTRY)
+
+
+def build_expert(
+    spec: Mapping[str, Any],
+    *,
+    action_shape: Sequence[int],
+    condition_shapes: Mapping[str, Any] | None = None,
+    name: str | None = None,
+) -> Expert:
+    """Builds the expert a recipe entry describes, e.g.
+    ``{"type": "mlp", "conditions": ["observation"], "hidden": [256, 512, 1024]}``.
+
+    Errors are :class:`RecipeError` with the key relative to the entry (``type``,
+    ``conditions``, ``hidden``, …). Nullable when ``condition_dropout > 0`` or ``nullable: true``.
+    """
+    spec = _as_dict(spec)
+    action_shape = check_action_shape(action_shape)
+    condition_shapes = dict(condition_shapes or {})
+    kind = spec.get("type")
+    if kind is None:
+        raise RecipeError(f"missing 'type' (known: {', '.join(registered_experts())})", key="type")
+    if not isinstance(kind, str) or kind not in _REGISTRY:
+        raise RecipeError(f"unknown expert type {kind!r} (known: {', '.join(registered_experts())})", key="type")
+    spec_conditions(spec, condition_shapes)
+    dropout = spec_condition_dropout(spec)
+    expert = _REGISTRY[kind](spec, action_shape, condition_shapes)
+    if not isinstance(expert, Expert):
+        raise TypeError(f"the factory of expert type {kind!r} returned {type(expert).__name__}, not an Expert")
+    expert.name = name if name is not None else spec.get("name", expert.name)
+    expert.condition_dropout = dropout
+    expert.core.complete(condition_shapes, action_shape)
+    return expert
+
+
+def build_experts(
+    specs: Mapping[str, Mapping[str, Any]],
+    *,
+    action_shape: Sequence[int],
+    condition_shapes: Mapping[str, Any] | None = None,
+) -> dict[str, Expert | ExpertView]:
+    """Builds a recipe's ``experts:`` section; ``{from: NAME, conditions: [...]}`` entries become
+    :class:`ExpertView` s of expert NAME. Error keys are relative to the section (``prior.from``)."""
+    built: dict[str, Expert | ExpertView] = {}
+    for name, spec in specs.items():
+        spec = _as_dict(spec, key=name)
+        if "from" in spec:
+            continue
+        try:
+            built[name] = build_expert(spec, action_shape=action_shape, condition_shapes=condition_shapes, name=name)
+        except RecipeError as err:
+            raise err.located(prefix=name) from None
+    for name, spec in specs.items():
+        spec = _as_dict(spec, key=name)
+        if "from" not in spec:
+            continue
+        source = spec["from"]
+        try:
+            check_spec_keys(spec, ("from", "conditions", "name"), kind="expert view")
+            if not isinstance(source, str) or source not in built:
+                if isinstance(source, str) and source in specs:
+                    raise RecipeError(f"{source!r} is itself a view; a view must name a built expert", key="from")
+                raise RecipeError(
+                    f"unknown expert {source!r} (known: {', '.join(sorted(built))})", key="from"
+                )
+            conditions = spec_condition_names(spec)
+            built[name] = ExpertView(built[source], conditions, name=name)
+        except RecipeError as err:
+            raise err.located(prefix=name) from None
+    return {name: built[name] for name in specs}
