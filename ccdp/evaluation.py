@@ -22,8 +22,6 @@ Metrics (the results JSON of DESIGN.md §4):
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import math
 from pathlib import Path
 
@@ -39,7 +37,7 @@ from ccdp.errors import CCDPError
 from ccdp.experts import Normalizer
 from ccdp.failures import FailureMemory, key_feature
 from ccdp.policy import CCDPPolicy
-from ccdp.recipe import Recipe, load_recipe
+from ccdp.recipe import Recipe
 from ccdp.run import TrainedRun, build_policy, failure_feature_dim, load_run
 from ccdp.tasks import make_env, task_info
 from ccdp.tasks.base import SPLITS

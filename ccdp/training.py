@@ -40,7 +40,7 @@ from tqdm.auto import tqdm
 from ccdp import keys
 from ccdp.diffusion import NoiseSchedule, build_sampler, build_schedule, without_corrector
 from ccdp.errors import CheckpointError
-from ccdp.experts import Expert, ExpertView, Normalizer, build_expert
+from ccdp.experts import Expert, Normalizer
 from ccdp.experts.checkpoint import (CHECKPOINT_FORMAT, atomic_save, safe_load, schedule_record, text_hash, versions,
                                      write_json)
 from ccdp.recipe import Recipe, data_sources

@@ -143,3 +143,9 @@ def resolve_train(given: Any, train: dict, key: str) -> dict:
     if train.get("steps") is None and train.get("epochs") is None:
         raise RecipeError("give train.epochs or train.steps (both are null)", key=f"{key}.steps")
     return train
+
+
+def first_line(error: BaseException) -> str:
+    """The first non-empty line of an exception's message (error messages stay one line)."""
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    return " ".join(lines[:1]) if lines else type(error).__name__

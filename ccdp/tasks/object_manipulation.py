@@ -473,6 +473,8 @@ class ObjectManipulation(TaskEnv):
         # the active welds' rows lead the constraint arrays (equality rows first, in equality order), 6 each:
         # rows 0-2 (and 6-8) are their translational forces on the cube in the world frame
         f = data.efc_force
+        if data.nefc < 6 * n:  # a weld switched on since the last physics step: its rows exist after the next one
+            return
         fx, fy, fz = f[0], f[1], f[2]
         if n == 2:
             fx, fy, fz = fx + f[6], fy + f[7], fz + f[8]

@@ -1,0 +1,240 @@
+"""The recipe schema: every section's options, defaults and checks, and the validated :class:`Recipe`."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import os
+import re
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from omegaconf import OmegaConf
+
+from ccdp.config.checks import Check, choice, integer, integer_list, mapping, name, number
+from ccdp.errors import RecipeError
+
+
+FAILURE = "failure"  # the condition bound to each recorded failure's key feature z_i
+REGION = "region"  # the DP* region / mode label condition
+OBSERVATION = "observation"
+FAILURE_SET = "failures"  # the set a ``foreach`` term ranges over
+NAME_PATTERN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+MODULE_PATTERN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
+ABSENT = object()  # an option without a default: checked only when given
+
+# ------------------------------------------------------------------ the schema
+# section -> {option: (default or ABSENT, check)}. Unknown options are errors.
+TRAIN = {
+    "epochs": (100, integer(1, nullable=True)),  # null when steps are given
+    "steps": (None, integer(1, nullable=True)),  # optimizer steps; when given, it replaces epochs
+    "batch_size": (1024, integer(1)),
+    "lr": (1.0e-4, number(above=0)),
+    "weight_decay": (1.0e-6, number(0)),
+    "ema": (0.995, number(0, below=1)),
+    "seed": (None, integer(0, nullable=True)),
+}
+SECTIONS: dict[str, dict[str, tuple[Any, Check]]] = {
+    "horizon": {"history": (ABSENT, integer(0)), "predict": (ABSENT, integer(1)), "execute": (ABSENT, integer(1))},
+    "demos": {"episodes": (200, integer(1))},
+    # delta_z here: the squared distance within which a new attempt counts as repeating a recorded failure
+    "failures": {"feature": ("action", name), "max_failures": (32, integer(1)), "delta_z": (0.3, number(above=0))},
+    "train": TRAIN,
+    "eval": {"episodes": (100, integer(1)), "max_attempts": (ABSENT, integer(1)), "batch_size": (100, integer(1))},
+    "selector": {"type": ("region", choice("region")), "regions": ("labels", choice("labels", "grid")),
+                 "bins": ([4, 4], integer_list(1)), "mode": ("uniform", choice("uniform", "frequency"))},
+}
+RECOVERY = {
+    "feature": (ABSENT, name),  # default: failures.feature
+    "delta_z": (0.3, number(above=0)),
+    "delta_x": (0.05, number(above=0)),
+    "states": (1000, integer(1)),
+    "actions_per_state": (20, integer(1)),
+    "w_s": (0.8, number(0, 1)),
+    "state_noise": (0.01, number(0)),
+    "mode": ("far", choice("far", "near")),  # near: close pairs, for an experimental `op: not` expert
+    "prior": (ABSENT, name),  # default: the graph's base expert
+    "state": (ABSENT, name),  # default: the expert conditioned exactly on [observation]
+    "sampler": (ABSENT, mapping),  # sampler drawing the candidate actions; default: the recipe's sampler
+}
+DATA_SOURCES = {"demos": {}, "recovery": RECOVERY}
+TOP_LEVEL_KEYS = ("task", "method", "task_args", "seed", "plugins", "horizon", "demos", "experts", "graph", "failures",
+                  "selector", "diffusion", "sampler", "train", "eval", "quick")
+REQUIRED_KEYS = ("task", "experts", "graph")
+EXPERT_KEYS = ("type", "conditions", "condition_dropout", "data", "train", "residual")  # plus the type's own options
+VIEW_KEYS = ("from", "conditions")
+
+
+def check_section(spec: Any, schema: Mapping[str, tuple[Any, Check]], key: str, fill: bool = True) -> dict:
+    """Check a mapping against ``schema``; fill defaults (unless ``fill`` is false)."""
+    spec = {} if spec is None else mapping(spec, key)
+    for option in spec:
+        if option not in schema:
+            raise RecipeError(f"unknown option (known: {', '.join(schema)})", key=f"{key}.{option}")
+    out = {}
+    for option, (default, check) in schema.items():
+        if option in spec:
+            out[option] = check(spec[option], f"{key}.{option}")
+        elif fill and default is not ABSENT:
+            out[option] = copy.deepcopy(default)
+    return out
+
+
+# -------------------------------------------------------------------- results
+@dataclasses.dataclass(frozen=True)
+class Horizon:
+    """H (history steps kept), L (predicted chunk length), p (executed steps), with 1 <= p <= L."""
+
+    history: int
+    predict: int
+    execute: int
+
+    def as_dict(self) -> dict[str, int]:
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskDims:
+    """What the recipe needs from the task for its horizon."""
+
+    action_dim: int
+    conditions: dict[str, int]  # condition name -> flat dim (failure included)
+    key_features: dict[str, int]
+
+
+@dataclasses.dataclass
+class Recipe:
+    """A validated recipe. ``cfg`` is the plain, fully defaulted and resolved nested dict."""
+
+    cfg: dict
+    source: str | None
+    graph_node: Any  # the parsed graph (a ccdp.composers Node)
+    dims: TaskDims = dataclasses.field(repr=False)
+
+    def __repr__(self) -> str:
+        return f"Recipe(source={self.source!r}, task={self.task!r}, experts={list(self.experts)})"
+
+    # sections
+    @property
+    def task(self) -> str:
+        return self.cfg["task"]
+
+    @property
+    def method(self) -> str | None:
+        """The method's name in results (``dp``, ``dp_star``, ``ccdp``); default: the recipe file's stem."""
+        return self.cfg["method"]
+
+    @property
+    def task_args(self) -> dict:
+        return self.cfg["task_args"]
+
+    @property
+    def seed(self) -> int:
+        return self.cfg["seed"]
+
+    @property
+    def horizon(self) -> Horizon:
+        return Horizon(**self.cfg["horizon"])
+
+    @property
+    def experts(self) -> dict[str, dict]:
+        return self.cfg["experts"]
+
+    @property
+    def graph(self) -> Any:
+        return self.cfg["graph"]
+
+    @property
+    def demos(self) -> dict:
+        return self.cfg["demos"]
+
+    @property
+    def train(self) -> dict:
+        return self.cfg["train"]
+
+    @property
+    def eval(self) -> dict:
+        return self.cfg["eval"]
+
+    @property
+    def sampler(self) -> dict:
+        return self.cfg["sampler"]
+
+    @property
+    def diffusion(self) -> dict:
+        return self.cfg["diffusion"]
+
+    @property
+    def failures(self) -> dict:
+        return self.cfg["failures"]
+
+    @property
+    def selector(self) -> dict | None:
+        return self.cfg["selector"]
+
+    # experts
+    def is_view(self, expert: str) -> bool:
+        return "from" in self.experts[expert]
+
+    def networks(self) -> dict[str, dict]:
+        """The experts that are networks of their own (a ``type``), not views."""
+        return {n: spec for n, spec in self.experts.items() if "from" not in spec}
+
+    def network_of(self, expert: str) -> str:
+        """The network an expert evaluates: itself, or the target of its view."""
+        return self.experts[expert].get("from", expert)
+
+    def expert_data(self, network: str) -> list[dict]:
+        """The datasets a network trains on, as a list (defaults filled)."""
+        return data_sources(self.experts[network])
+
+    def expert_train(self, network: str) -> dict:
+        """The training settings of one network: the recipe's ``train`` with its own ``train`` over it.
+
+        An expert that gives ``epochs`` (and no ``steps``) trains by epochs even where the recipe's ``train``
+        gives ``steps``: its own key means what it says."""
+        own = self.experts[network]["train"]
+        merged = {**self.train, **own}
+        if own.get("epochs") is not None and "steps" not in own:
+            merged["steps"] = None
+        return merged
+
+    train_for = expert_train
+
+    # shapes
+    @property
+    def action_shape(self) -> tuple[int, int]:
+        """(L, d_a): the predicted action chunk."""
+        return (self.horizon.predict, self.dims.action_dim)
+
+    def condition_shapes(self) -> dict[str, tuple[int, ...]]:
+        """Flat shape of every condition this recipe can provide (``failure``: the key feature z)."""
+        return {condition: (dim,) for condition, dim in self.dims.conditions.items()}
+
+    # text
+    def formula(self) -> str:
+        return self.graph_node.formula()
+
+    def to_yaml(self) -> str:
+        return OmegaConf.to_yaml(OmegaConf.create(self.cfg))
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the resolved recipe atomically (a temporary file in the same folder, then a rename)."""
+        path = Path(path)
+        handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(handle, "w", encoding="utf-8") as f:
+                f.write(self.to_yaml())
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+
+def data_sources(spec: dict) -> list[dict]:
+    """The data sources of one expert entry, as a list (a network with no ``data`` learns from the demos)."""
+    data = spec.get("data") or {"source": "demos"}
+    return list(data) if isinstance(data, list) else [data]
+

@@ -1,0 +1,448 @@
+"""Validation of a merged, resolved recipe: every section, expert, view, graph term and cross-reference."""
+
+from __future__ import annotations
+
+import copy
+import importlib
+import math
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from omegaconf import OmegaConf
+
+from ccdp.config.checks import (_describe, first_line, integer, mapping, name, number, resolve_train, sequence,
+                               text, train_keys_have_effect)
+from ccdp.errors import CCDPError, RecipeError
+
+from ccdp.config.schema import (DATA_SOURCES, FAILURE, FAILURE_SET, MODULE_PATTERN, OBSERVATION, REGION,
+                                REQUIRED_KEYS, SECTIONS, TOP_LEVEL_KEYS, TRAIN, VIEW_KEYS, Recipe, TaskDims,
+                                check_section, data_sources)
+
+# ----------------------------------------------------------------- validation
+def validate(cfg: dict, source: str | None) -> Recipe:
+    """Check every section of the merged, resolved ``cfg`` and fill the defaults."""
+    for key in cfg:
+        if key not in TOP_LEVEL_KEYS:
+            raise RecipeError(f"unknown section (known: {', '.join(TOP_LEVEL_KEYS)})", key=str(key))
+    for key in REQUIRED_KEYS:
+        if cfg.get(key) is None:
+            raise RecipeError("is required", key=key)
+
+    out: dict[str, Any] = {}
+    out["plugins"] = _import_plugins(cfg.get("plugins"))
+    out["task"] = text(cfg["task"], "task")
+    if "method" not in cfg:  # the method's name in results; default: the file's stem (null: none)
+        out["method"] = Path(source).stem if source else None
+    else:
+        out["method"] = None if cfg["method"] is None else text(cfg["method"], "method")
+    info = _task_info(out["task"])
+    out["task_args"] = mapping(cfg.get("task_args") or {}, "task_args")
+    out["seed"] = integer(0)(cfg.get("seed", 0), "seed")
+    out["horizon"] = _horizon(cfg.get("horizon"), info)
+    out["demos"] = check_section(cfg.get("demos"), SECTIONS["demos"], "demos")
+    out["failures"] = check_section(cfg.get("failures"), SECTIONS["failures"], "failures")
+    out["selector"] = None if cfg.get("selector") is None else check_section(
+        cfg["selector"], SECTIONS["selector"], "selector")
+    dims = _task_dims(info, out)
+    out["experts"] = _experts(cfg["experts"], dims, out)
+    _check_architectures(out["experts"], dims, out["horizon"])
+    graph_node = _graph(cfg["graph"], out["experts"])
+    out["graph"] = copy.deepcopy(cfg["graph"])
+    _recovery_defaults(out["experts"], out["graph"], out["failures"])
+    _check_selector(out)
+    out["diffusion"], out["sampler"], schedule = _diffusion(cfg.get("diffusion"), cfg.get("sampler"))
+    _check_recovery_samplers(out["experts"], schedule)
+    train_keys_have_effect(cfg.get("train"), "train")
+    out["train"] = resolve_train(cfg.get("train"), check_section(cfg.get("train"), TRAIN, "train"), "train")
+    out["eval"] = check_section(cfg.get("eval"), SECTIONS["eval"], "eval")
+    out["eval"].setdefault("max_attempts", info.default_budget)
+    if cfg.get("quick") is not None:
+        out["quick"] = _check_quick(cfg, source)
+    recipe = Recipe(cfg={k: out[k] for k in TOP_LEVEL_KEYS if k in out}, source=source,
+                    graph_node=graph_node, dims=dims)
+    return recipe
+
+
+def _import_plugins(plugins: Any) -> list[str]:
+    """Import each plugin module (it registers experts, tasks or key features). The only import a recipe triggers."""
+    plugins = sequence(plugins or [], "plugins")
+    for i, module in enumerate(plugins):
+        key = f"plugins[{i}]"
+        if not isinstance(module, str) or not MODULE_PATTERN.fullmatch(module):
+            raise RecipeError(f"must be a module name such as my_package.experts, got {_describe(module)}", key=key)
+        try:
+            importlib.import_module(module)
+        except CCDPError:
+            raise
+        except Exception as error:  # a user's module: any failure is bad input, reported in one line
+            raise RecipeError(f"cannot import plugin {module!r}: {type(error).__name__}: {first_line(error)}",
+                              key=key) from None
+    return plugins
+
+
+def _task_info(task: str):
+    from ccdp.tasks import registered_tasks, task_info
+
+    if task not in registered_tasks():
+        raise RecipeError(f"unknown task {task!r} (registered: {', '.join(registered_tasks())})", key="task")
+    return task_info(task)
+
+
+def _horizon(spec: Any, info) -> dict:
+    """H, L, p with the task's defaults; 0 <= H, 1 <= p <= L."""
+    horizon = check_section(spec, SECTIONS["horizon"], "horizon")
+    cls = getattr(info, "cls", None)
+    horizon.setdefault("history", getattr(cls, "default_history", 0))
+    horizon.setdefault("predict", getattr(cls, "default_predict", 1))
+    if "execute" not in horizon:
+        horizon["execute"] = min(info.default_execute, horizon["predict"])
+    if horizon["execute"] > horizon["predict"]:
+        raise RecipeError(f"must be <= horizon.predict ({horizon['predict']}), got {horizon['execute']}",
+                          key="horizon.execute")
+    return {k: horizon[k] for k in ("history", "predict", "execute")}
+
+
+def _task_dims(info, out: dict) -> TaskDims:
+    """The conditions the task provides for this horizon, plus ``failure`` (z) and a grid selector's ``region``."""
+    horizon = out["horizon"]
+    conditions = dict(info.conditions(history=horizon["history"], predict=horizon["predict"]))
+    key_features = dict(info.key_feature_dims(horizon["predict"]))
+    selector = out["selector"]
+    if selector is not None and (selector["regions"] == "grid" or info.num_modes):  # a DP* failure: its region
+        key_features[REGION] = math.prod(selector["bins"]) if selector["regions"] == "grid" else info.num_modes
+    feature = out["failures"]["feature"]
+    if feature not in key_features:
+        raise RecipeError(f"task {info.name!r} has no key feature {feature!r} (known: {', '.join(key_features)})",
+                          key="failures.feature")
+    conditions[FAILURE] = key_features[feature]
+    if selector is not None and selector["regions"] == "grid":
+        conditions[REGION] = math.prod(selector["bins"])
+    elif selector is None:
+        conditions.pop(REGION, None)  # mode labels reach an expert only through a DP* selector
+    return TaskDims(action_dim=info.action_dim, conditions=conditions, key_features=key_features)
+
+
+def _experts(spec: Any, dims: TaskDims, out: dict) -> dict[str, dict]:
+    experts_spec = mapping(spec, "experts")
+    if not experts_spec:
+        raise RecipeError("must name at least one expert", key="experts")
+    from ccdp.experts import registered_experts
+
+    types = registered_experts()
+    experts: dict[str, dict] = {}
+    for expert, entry in experts_spec.items():
+        key = f"experts.{expert}"
+        name(expert, key)
+        entry = mapping(entry, key)
+        if "from" in entry and "type" in entry:
+            raise RecipeError("give either 'type' (a network) or 'from' (a view of one), not both", key=key)
+        if "from" in entry:
+            experts[expert] = _view(entry, key)
+        else:
+            experts[expert] = _network(entry, key, types, dims, out["selector"])
+    for expert in experts:
+        if "from" in experts[expert]:
+            _check_view(expert, experts)
+        elif "residual" in experts[expert]:
+            _check_residual(expert, experts)
+    return experts
+
+
+def _check_residual(expert: str, experts: dict[str, dict]) -> None:
+    """``residual: BASE``: the expert learns a correction on top of BASE (frozen), ε = ε_BASE + Δ_θ, so that
+    the difference ε − ε_BASE the composer sums is Δ_θ alone (zero where the data agree with BASE)."""
+    key = f"experts.{expert}.residual"
+    base = experts[expert]["residual"]
+    if not isinstance(base, str) or base not in experts:
+        raise RecipeError(f"no expert {_describe(base)} (experts: {', '.join(experts)})", key=key)
+    spec, base_spec = experts[expert], experts[base]
+    if base == expert or "from" in base_spec or "residual" in base_spec:
+        raise RecipeError(f"{base!r} must be another network of its own (not a view, not itself residual)", key=key)
+    if any(s["source"] != "demos" for s in data_sources(base_spec)):
+        raise RecipeError(f"{base!r} must be trained on the demonstrations only (it is frozen first)", key=key)
+    if any(s["source"] != "recovery" for s in data_sources(spec)):
+        raise RecipeError("a residual expert must learn from recovery data only (trained after its base)", key=key)
+    extra = [c for c in base_spec.get("conditions", []) if c not in spec.get("conditions", [])]
+    if extra:
+        raise RecipeError(f"{base!r} needs condition(s) {', '.join(extra)} that {expert!r} lacks", key=key)
+
+
+def _conditions(value: Any, key: str) -> list[str]:
+    conditions = sequence(value, key)
+    for i, condition in enumerate(conditions):
+        name(condition, f"{key}[{i}]")
+        if condition in conditions[:i]:
+            raise RecipeError(f"condition {condition!r} is listed twice", key=f"{key}[{i}]")
+    return conditions
+
+
+def _network(entry: dict, key: str, types: Iterable[str], dims: TaskDims, selector: dict | None) -> dict:
+    if "type" not in entry:
+        raise RecipeError("is required (or 'from' for a view of a shared network)", key=f"{key}.type")
+    kind = entry["type"]
+    if not isinstance(kind, str) or kind not in types:
+        raise RecipeError(f"unknown expert type {_describe(kind)} (registered: {', '.join(types)})",
+                          key=f"{key}.type")
+    spec = dict(entry)
+    spec["conditions"] = _conditions(entry.get("conditions", []), f"{key}.conditions")
+    for i, condition in enumerate(spec["conditions"]):
+        if condition not in dims.conditions:
+            raise RecipeError(_missing_condition(condition, dims, selector), key=f"{key}.conditions[{i}]")
+    spec["condition_dropout"] = number(0, below=1)(entry.get("condition_dropout", 0.0), f"{key}.condition_dropout")
+    train_keys_have_effect(entry.get("train"), f"{key}.train")
+    spec["train"] = check_section(entry.get("train"), TRAIN, f"{key}.train", fill=False)
+    spec["data"] = _data(entry.get("data", {"source": "demos"}), f"{key}.data", spec["conditions"])
+    if "residual" in entry:
+        spec["residual"] = name(entry["residual"], f"{key}.residual")
+    return spec
+
+
+def _missing_condition(condition: str, dims: TaskDims, selector: dict | None) -> str:
+    from ccdp.keys import CONDITION_KEYS
+
+    if condition == REGION and selector is None:
+        return "condition 'region' needs a selector section (DP*)"
+    if condition in CONDITION_KEYS:
+        return f"condition {condition!r} is not provided by the task for this horizon (provided: " \
+               f"{', '.join(dims.conditions)})"
+    return f"unknown condition {condition!r} (provided: {', '.join(dims.conditions)})"
+
+
+def _data(value: Any, key: str, conditions: list[str]) -> dict | list[dict]:
+    """DATA := {source: demos} | {source: recovery, ...} | [DATA, ...] (a shared net trained on several)."""
+    if isinstance(value, (list, tuple)):
+        if not value:
+            raise RecipeError("must name at least one data source", key=key)
+        return [_data_source(item, f"{key}[{i}]", conditions) for i, item in enumerate(value)]
+    return _data_source(value, key, conditions)
+
+
+def _data_source(value: Any, key: str, conditions: list[str]) -> dict:
+    entry = mapping(value, key)
+    source = entry.get("source", "demos")
+    if source not in DATA_SOURCES:
+        raise RecipeError(f"must be one of {', '.join(DATA_SOURCES)}, got {_describe(source)}", key=f"{key}.source")
+    if source == "recovery" and FAILURE not in conditions:
+        raise RecipeError("a recovery source needs the expert to have a 'failure' condition", key=f"{key}.source")
+    options = check_section({k: v for k, v in entry.items() if k != "source"}, DATA_SOURCES[source], key)
+    return {"source": source, **options}
+
+
+def _view(entry: dict, key: str) -> dict:
+    for option in entry:
+        if option not in VIEW_KEYS:
+            raise RecipeError("a view takes only 'from' and 'conditions'", key=f"{key}.{option}")
+    target = name(entry["from"], f"{key}.from")
+    view = {"from": target}
+    if "conditions" in entry:
+        view["conditions"] = _conditions(entry["conditions"], f"{key}.conditions")
+    return view
+
+
+def _check_view(expert: str, experts: dict[str, dict]) -> None:
+    """A view names a network (not a view: no chains, no cycles); its conditions ⊆ the network's; the network
+    must be nullable (trained with condition dropout) if the view drops a condition."""
+    key = f"experts.{expert}"
+    chain = [expert]
+    while "from" in experts[chain[-1]]:
+        target = experts[chain[-1]]["from"]
+        if target not in experts:
+            raise RecipeError(f"no expert {target!r} to view (experts: {', '.join(experts)})", key=f"{key}.from")
+        if target in chain:
+            raise RecipeError(f"cycle of views: {' -> '.join(chain + [target])}", key=f"{key}.from")
+        chain.append(target)
+    if len(chain) > 2:
+        raise RecipeError(f"{chain[1]!r} is itself a view; name its network {chain[-1]!r}", key=f"{key}.from")
+    network = experts[chain[1]]
+    view = experts[expert]
+    view.setdefault("conditions", list(network["conditions"]))
+    for i, condition in enumerate(view["conditions"]):
+        if condition not in network["conditions"]:
+            raise RecipeError(f"{condition!r} is not a condition of {chain[1]!r} (its conditions: "
+                              f"[{', '.join(network['conditions'])}])", key=f"{key}.conditions[{i}]")
+    nullable = network["condition_dropout"] > 0 or network.get("nullable") is True
+    if set(view["conditions"]) != set(network["conditions"]) and not nullable:
+        raise RecipeError(f"{chain[1]!r} is not nullable: its conditions can be dropped only if it is trained "
+                          f"with condition dropout (set experts.{chain[1]}.condition_dropout > 0)", key=f"{key}.from")
+
+
+def _check_architectures(experts: dict[str, dict], dims: TaskDims, horizon: dict) -> None:
+    """Build every expert on the meta device (no memory, no time) so that architecture options are checked now.
+
+    Only :class:`RecipeError` counts: a factory that cannot run on the meta device is checked when it is built
+    for training.
+    """
+    import torch
+
+    from ccdp.experts import build_experts
+
+    shapes = {condition: (dim,) for condition, dim in dims.conditions.items()}
+    try:
+        with torch.device("meta"):
+            build_experts(experts, action_shape=(horizon["predict"], dims.action_dim), condition_shapes=shapes)
+    except RecipeError as error:
+        raise error.located(prefix="experts") from None
+    except Exception:  # noqa: BLE001 - meta-device limits of a user's factory are not recipe errors
+        pass
+
+
+def _graph(spec: Any, experts: dict[str, dict]):
+    from ccdp.composers import parse_graph
+
+    try:
+        node = parse_graph(spec, experts=list(experts), sets=(FAILURE_SET,))
+    except RecipeError as error:
+        raise error.located(prefix="graph") from None
+    _check_foreach(spec, experts, "graph")
+    return node
+
+
+def _node_experts(spec: Any) -> list[str]:
+    """The experts a (parsed, valid) node spec refers to."""
+    if isinstance(spec, str):
+        return [spec]
+    if "expert" in spec:
+        return [spec["expert"]]
+    return _node_experts(spec["base"]) + [e for term in spec["terms"] for e in _node_experts(_term_node(term))]
+
+
+def _term_node(term: Any) -> Any:
+    return term if isinstance(term, str) else term.get("node", term.get("expert"))
+
+
+def _check_foreach(spec: Any, experts: dict[str, dict], key: str) -> None:
+    """A ``foreach: failures`` term binds each z_i to the ``failure`` condition: one of its experts must have it."""
+    if not isinstance(spec, Mapping) or "terms" not in spec:
+        return
+    _check_foreach(spec["base"], experts, f"{key}.base")
+    for i, term in enumerate(spec["terms"]):
+        term_key = f"{key}.terms[{i}]"
+        node = _term_node(term)
+        if isinstance(term, Mapping) and term.get("foreach") == FAILURE_SET:
+            names = _node_experts(node)
+            if not any(FAILURE in experts[e].get("conditions", []) for e in names):
+                raise RecipeError(f"foreach failures needs an expert with a 'failure' condition; "
+                                  f"{', '.join(repr(e) for e in names)} has none", key=f"{term_key}.foreach")
+        _check_foreach(node, experts, f"{term_key}.node")
+
+
+def _base_expert(graph: Any) -> str | None:
+    """The expert at the bottom of the graph's ``base`` chain (the default prior ε_a), if any."""
+    while isinstance(graph, Mapping):
+        graph = graph.get("base", graph.get("expert"))
+    return graph if isinstance(graph, str) else None
+
+
+def _recovery_defaults(experts: dict[str, dict], graph: Any, failures: dict) -> None:
+    """Fill ``feature``, ``prior`` and ``state`` of every recovery source and check them; reject cycles of
+    networks that synthesize each other's data (a shared network may use views of itself)."""
+    observation_only = [e for e, spec in experts.items() if spec.get("conditions") == [OBSERVATION]]
+    needs: dict[str, set[str]] = {}
+    for network, spec in experts.items():
+        sources = spec.get("data")
+        if sources is None:
+            continue
+        listed = isinstance(sources, list)
+        for i, source in enumerate(sources if listed else [sources]):
+            if source["source"] != "recovery":
+                continue
+            key = f"experts.{network}.data" + (f"[{i}]" if listed else "")
+            feature = source.setdefault("feature", failures["feature"])
+            if feature != failures["feature"]:
+                raise RecipeError(f"must match failures.feature ({failures['feature']!r}): the failure memory "
+                                  f"records one key feature, got {feature!r}", key=f"{key}.feature")
+            defaults = {"prior": _base_expert(graph),
+                        "state": observation_only[0] if len(observation_only) == 1 else None}
+            for role in ("prior", "state"):
+                if role not in source:
+                    if defaults[role] is None:
+                        why = ("the graph's base is not one expert" if role == "prior" else
+                               f"{len(observation_only)} experts are conditioned exactly on [observation]")
+                        raise RecipeError(f"name the {role} expert ({why})", key=f"{key}.{role}")
+                    source[role] = defaults[role]
+                if source[role] not in experts:
+                    raise RecipeError(f"no expert {source[role]!r}", key=f"{key}.{role}")
+                if source[role] == network:
+                    raise RecipeError("an expert cannot synthesize its own training data", key=f"{key}.{role}")
+                needs.setdefault(network, set()).add(experts[source[role]].get("from", source[role]))
+    _check_acyclic(needs)
+
+
+def _check_acyclic(needs: dict[str, set[str]]) -> None:
+    """Reject cycles between distinct networks in 'is trained on data synthesized by'."""
+    done: set[str] = set()
+
+    def visit(network: str, path: list[str]) -> None:
+        if network in done:
+            return
+        for other in sorted(needs.get(network, ())):
+            if other == network:
+                continue  # a shared network trained on data from views of itself: trained in stages
+            if other in path:
+                cycle = path[path.index(other):] + [network, other]
+                raise RecipeError(f"cycle in recovery data: {' -> '.join(cycle)}", key=f"experts.{network}.data")
+            visit(other, path + [network])
+        done.add(network)
+
+    for network in sorted(needs):
+        visit(network, [])
+
+
+def _check_selector(out: dict) -> None:
+    """The DP* selector picks a region label; it needs an expert conditioned on it, and mode labels if it uses them."""
+    selector = out["selector"]
+    if selector is None:
+        return
+    if not any(REGION in spec.get("conditions", []) for spec in out["experts"].values()):
+        raise RecipeError("a selector needs an expert conditioned on 'region'", key="selector")
+    if selector["regions"] == "labels":
+        from ccdp.tasks import task_info
+
+        info = task_info(out["task"])
+        if REGION not in info.conditions(history=out["horizon"]["history"], predict=out["horizon"]["predict"]):
+            raise RecipeError(f"task {out['task']!r} has no mode labels; use regions: grid", key="selector.regions")
+
+
+def _diffusion(diffusion: Any, sampler: Any):
+    """Validated by ccdp.diffusion's builders (their errors name ``diffusion.*`` / ``sampler.*``)."""
+    from ccdp.diffusion import build_sampler, build_schedule
+
+    diffusion = {"schedule": "cosine", "steps": 100, **mapping(diffusion or {}, "diffusion")}
+    sampler = {"type": "ddpm", "clip_x0": 1.0, **mapping(sampler or {}, "sampler")}
+    schedule = build_schedule(diffusion)
+    build_sampler(sampler, schedule)
+    return diffusion, sampler, schedule
+
+
+def _check_recovery_samplers(experts: dict[str, dict], schedule) -> None:
+    """A recovery source's own ``sampler`` (if any) must be one the recipe's noise schedule can drive."""
+    from ccdp.diffusion import build_sampler
+
+    for network, spec in experts.items():
+        sources = spec.get("data")
+        listed = isinstance(sources, list)
+        for i, source in enumerate(sources if listed else [sources] if sources else []):
+            if "sampler" in source:
+                key = f"experts.{network}.data" + (f"[{i}]" if listed else "") + ".sampler"
+                try:
+                    build_sampler(source["sampler"], schedule)
+                except RecipeError as error:
+                    raise RecipeError(error.message, key=key + (error.key or "").removeprefix("sampler")) from None
+
+
+def _check_quick(cfg: dict, source: str | None) -> dict:
+    """The ``quick`` section (kept unapplied) must itself give a valid recipe when merged; errors name ``quick.*``."""
+    partial = mapping(cfg["quick"], "quick")
+    for key in partial:
+        if key not in TOP_LEVEL_KEYS or key == "quick":
+            raise RecipeError(f"unknown section (known: {', '.join(k for k in TOP_LEVEL_KEYS if k != 'quick')})",
+                              key=f"quick.{key}")
+    base = {k: v for k, v in cfg.items() if k != "quick"}
+    merged = OmegaConf.to_container(OmegaConf.merge(OmegaConf.create(base), OmegaConf.create(partial)))
+    try:
+        validate(merged, source)
+    except RecipeError as error:
+        raise RecipeError(f"{error.message} (with --quick)",
+                          key=f"quick.{error.key}" if error.key else "quick") from None
+    return partial
