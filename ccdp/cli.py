@@ -83,7 +83,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--batch-size", metavar="B", help="scenes stepped at once (default: recipe)")
     evaluate.add_argument("--split", default="test", metavar="test|val",
                           help="scenario stream: test (default, for reported numbers) or val (for tuning)")
-    evaluate.add_argument("--overwrite", action="store_true", help="replace an existing FILE.json")
+    evaluate.add_argument("--overwrite", action="store_true", help="replace an existing FILE.json (and --video file)")
+    evaluate.add_argument("--video", metavar="FILE.mp4",
+                          help="also record the first evaluated episode as an MP4 (needs the [viz] extra)")
     evaluate.set_defaults(handler=cli_eval)
 
     run = commands.add_parser("run", help="demos + train + eval in one go",
@@ -325,11 +327,20 @@ def cli_eval(args: argparse.Namespace) -> int:
     if out.is_dir():
         raise CCDPError(f"--out {out}: is a folder; give a FILE.json")
     _check_target(out, "--out", args.overwrite, what="a file")
+    video = Path(args.video) if args.video else None
+    if video is not None:
+        if video.suffix.lower() != ".mp4":
+            raise CCDPError(f"--video {video}: must name a FILE.mp4")
+        _check_target(video, "--video", args.overwrite, what="a file")
     run = load_run(args.run)
     result = evaluate(run, episodes, seed, batch_size=batch_size, split=args.split)
     write_json(result, out)
     print(summary_line(result))
     print(f"-> {out}")
+    if video is not None:
+        from ccdp.video import record_episode
+
+        print(f"-> {record_episode(run, video, split=args.split, seed=seed, overwrite=args.overwrite)}")
     return 0
 
 

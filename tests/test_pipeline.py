@@ -240,3 +240,15 @@ def test_deployment_api_as_the_readme_shows(trained_dp):
     assert policy.memory.fill(observation_td.clone())["failures", "mask"].sum() == out["next", "failure"].sum()
     single = policy.select_action(env.reset()[0])  # an unbatched observation gives one waypoint
     assert single.shape == (2,)
+
+
+def test_eval_records_the_first_episode_as_a_video(trained_dp, tmp_path):
+    pytest.importorskip("imageio_ffmpeg")
+    video = tmp_path / "first.mp4"
+    args = ["eval", str(trained_dp), "--episodes", "4", "--out", str(tmp_path / "r.json"), "--video", str(video)]
+    assert main(args) == 0
+    assert video.stat().st_size > 1000
+    before = video.read_bytes()
+    again = ["eval", str(trained_dp), "--episodes", "4", "--out", str(tmp_path / "r2.json"), "--video", str(video)]
+    assert main(again) == 2  # an existing video is not replaced without --overwrite ...
+    assert video.read_bytes() == before and not (tmp_path / "r2.json").exists()  # ... and nothing was written
