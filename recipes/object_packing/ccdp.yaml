@@ -1,0 +1,34 @@
+# CCDP on object_packing (paper eq. 5, H = 0): ε̂ = prior + w_s·(state − prior) + Σ_failures w_z·(recovery(z_i) − prior)
+# Key feature z = the final state (where the cube came to rest); a failure is a cube left above a full
+# basket's rim, so the recovery expert learns to place elsewhere than z^f. The failure memory lasts the
+# whole episode (all twelve placements).
+task: object_packing
+method: ccdp
+seed: 0
+horizon: {history: 0, predict: 8, execute: 8}
+demos: {episodes: 300}
+experts:
+  prior: {type: mlp, conditions: [], hidden: [256, 512, 1024]}
+  state: {type: mlp, conditions: [observation], hidden: [256, 512, 1024]}
+  recovery:
+    type: mlp
+    conditions: [failure]
+    hidden: [256, 512, 1024]
+    residual: prior     # ε_recovery = ε_prior (frozen) + Δ: the composed difference is Δ alone
+    zero_init: true
+    train: {steps: 3000}
+    data: {source: recovery, feature: final_state, delta_z: 0.3, delta_x: 0.05,
+           states: 100, actions_per_state: 50, w_s: 0.8, state_noise: 0.01}
+graph:
+  base: prior
+  terms:
+    - {expert: state, weight: 1.0}
+    - {expert: recovery, foreach: failures, weight: 1.0}
+failures: {feature: final_state, delta_z: 0.3, max_failures: 8}
+diffusion: {schedule: cosine, steps: 100}
+sampler: {type: ddpm}
+train: {steps: 1500, batch_size: 256, lr: 3.0e-3}
+eval: {episodes: 100, max_attempts: 20, batch_size: 100}
+quick:
+  demos: {episodes: 150}
+  train: {steps: 1000}
