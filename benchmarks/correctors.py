@@ -21,40 +21,19 @@ import time
 import torch
 from tensordict import TensorDict
 
-from ccdp import keys
 from ccdp.diffusion import DDPMSampler, LangevinCorrector, NoiseSchedule, SMCCorrector
+from ccdp.diffusion.exact import ComposedMixtureEps
 
 MEANS = torch.tensor([[0.5, 0.5], [-0.5, 0.5], [-0.5, -0.5], [0.5, -0.5]], dtype=torch.float64)
 SIGMA = 0.1
 REMAINING = 3
 
 
-def mixture_eps(x, alpha_bar, weights):
-    ab = alpha_bar.reshape(-1, 1)
-    v = ab * SIGMA**2 + 1 - ab
-    log_r = weights.log() - (x.unsqueeze(1) - ab.sqrt().unsqueeze(1) * MEANS).square().sum(-1) / (2 * v)
-    return (1 - ab).sqrt() / v * (x - ab.sqrt() * (torch.softmax(log_r, -1) @ MEANS))
-
-
-class ComposedMixtureEps:
-    """ε̂ = Σ γ_i ε_i under keys.EPS and Σ γ_i ‖ε_i‖² under keys.EPS_MIX_SQNORM (what ComposedEps reports)."""
-
-    def __init__(self, schedule, w=1.0):
-        prior = torch.full((4,), 0.25, dtype=torch.float64)
-        recovery = [torch.tensor([0.025 if m == i else 0.325 for m in range(4)], dtype=torch.float64) for i in range(3)]
-        self.experts = [(1 - 3 * w, prior)] + [(w, r) for r in recovery]
-        self.schedule = schedule
-        self.calls = 0
-
-    def __call__(self, td):
-        self.calls += 1
-        x = td.get(keys.NOISY_ACTION)
-        flat = x.reshape(x.shape[0], -1).double()
-        alpha_bar = self.schedule.alpha_bar(td.get(keys.TIMESTEP))
-        eps = [(g, mixture_eps(flat, alpha_bar, w)) for g, w in self.experts]
-        td.set(keys.EPS, sum(g * e for g, e in eps).reshape(x.shape).to(x.dtype))
-        td.set(keys.EPS_MIX_SQNORM, sum(g * e.square().sum(-1) for g, e in eps).to(x.dtype))
-        return td
+def ccdp_composition(schedule: NoiseSchedule, w: float = 1.0) -> ComposedMixtureEps:
+    """The prior (uniform over the modes) and three recovery experts, composed as CCDP does."""
+    prior = torch.full((4,), 0.25, dtype=torch.float64)
+    recovery = [torch.tensor([0.025 if m == i else 0.325 for m in range(4)], dtype=torch.float64) for i in range(3)]
+    return ComposedMixtureEps([(1 - 3 * w, prior)] + [(w, r) for r in recovery], schedule, MEANS, SIGMA)
 
 
 def remaining_share(x: torch.Tensor) -> float:
@@ -81,7 +60,7 @@ def main(argv=None) -> None:
     print(f"{'sampler':<22}{'share':>8}{'± SE':>8}{'ε calls':>9}{'rows':>8}{'seconds':>9}{'× plain':>9}")
     plain_time = None
     for name, corrector in samplers:
-        module = ComposedMixtureEps(schedule)
+        module = ccdp_composition(schedule)
         sampler = DDPMSampler(schedule, clip_x0=None, corrector=corrector)
         seconds = math.inf
         for _ in range(max(1, args.repeats)):

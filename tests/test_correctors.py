@@ -17,6 +17,7 @@ from tensordict import TensorDict
 from ccdp import keys
 from ccdp.diffusion import (DDIMSampler, DDPMSampler, LangevinCorrector, NoiseSchedule, SMCCorrector,
                             build_sampler)
+from ccdp.diffusion import exact
 from ccdp.diffusion.correctors import systematic_resample
 from ccdp.errors import RecipeError
 
@@ -29,42 +30,15 @@ REMAINING = 3  # the mode no recovery expert failed on
 EXACT_SHARE = 1 / (1 + 3 / 13)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")  # tests/conftest.py
 
 
 def mixture_eps(x, alpha_bar, weights, means=MEANS, sigma=SIGMA):
-    """Exact ε of Σ_m w_m N(μ_m, σ² I) at x [N, D]: √(1−ᾱ)/v (x − √ᾱ Σ_m r_m(x) μ_m), v = ᾱσ² + 1 − ᾱ."""
-    ab = alpha_bar.reshape(-1, 1)
-    v = ab * sigma**2 + 1 - ab
-    log_r = weights.log() - (x.unsqueeze(1) - ab.sqrt().unsqueeze(1) * means).square().sum(-1) / (2 * v)
-    return (1 - ab).sqrt() / v * (x - ab.sqrt() * (torch.softmax(log_r, -1) @ means))
+    return exact.mixture_eps(x, alpha_bar, weights, means, sigma)
 
 
-class ComposedMixtureEps:
-    """A TensorDictModule-like ε: writes ε̂ = Σ_i γ_i ε_i under keys.EPS and Σ_i γ_i ‖ε_i‖² under keys.EPS_MIX_SQNORM.
-
-    ``experts`` is a list of (γ_i, mixture weights); ``calls`` counts the calls.
-    """
-
-    def __init__(self, experts, schedule=SCHEDULE, report_mix=True):
-        self.experts, self.schedule, self.report_mix = experts, schedule, report_mix
-        self.calls = 0
-
-    def __call__(self, td):
-        self.calls += 1
-        x = td.get(keys.NOISY_ACTION)
-        flat = x.reshape(x.shape[0], -1).double()
-        alpha_bar = self.schedule.alpha_bar(td.get(keys.TIMESTEP))
-        eps = [(g, mixture_eps(flat, alpha_bar, w)) for g, w in self.experts]
-        td.set(keys.EPS, sum(g * e for g, e in eps).reshape(x.shape).to(x.dtype))
-        if self.report_mix:
-            td.set(keys.EPS_MIX_SQNORM, sum(g * e.square().sum(-1) for g, e in eps).to(x.dtype))
-        return td
+def ComposedMixtureEps(experts, schedule=SCHEDULE, report_mix=True):  # noqa: N802  (the library class, this geometry)
+    return exact.ComposedMixtureEps(experts, schedule, MEANS, SIGMA, report_mix=report_mix)
 
 
 def ccdp_experts(w=1.0):

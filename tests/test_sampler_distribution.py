@@ -26,13 +26,7 @@ SIGMA = torch.tensor([0.4, 0.15], dtype=torch.float64)
 Z = 4.5  # tolerance in standard errors (16 moments per configuration, ~20 configurations)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Large elementwise batches: one thread is faster than two contended ones."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")  # tests/conftest.py
 
 
 class GaussianEps(nn.Module):
