@@ -35,8 +35,6 @@ so a policy can seed per-episode noise.
 
 from __future__ import annotations
 
-import dataclasses
-import zlib
 from pathlib import Path
 from typing import Any, Callable, ClassVar
 
@@ -47,44 +45,13 @@ from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from ccdp import keys
+from ccdp.tasks.outcome import Demonstration, Outcome  # noqa: F401  (re-exported: tasks import them from here)
+from ccdp.tasks.scenarios import SPLITS, scenario_seed  # noqa: F401  (SPLITS re-exported)
 
 import mujoco  # noqa: E402  (ccdp/__init__.py sets MUJOCO_GL=egl before any mujoco import)
 
 ASSETS = Path(__file__).parent / "assets"
-SPLITS = ("demo", "val", "test")
 FRAME_RATE = 30.0  # frames per second of simulated time while a frame hook is set (videos)
-
-
-def scenario_seed(task: str, split: str, seed: int, episode: int) -> np.random.SeedSequence:
-    """The seed of episode ``episode``'s hidden scenario: a pure function of (task, split, seed, episode)."""
-    if split not in SPLITS:
-        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
-    return np.random.SeedSequence([zlib.crc32(task.encode()), SPLITS.index(split), int(seed), int(episode)])
-
-
-@dataclasses.dataclass
-class Outcome:
-    """What the physics says about the chunk that was just executed in one scene."""
-
-    success: bool  # the task is solved
-    attempt_over: bool  # this chunk ended an attempt (success or failure)
-    final_state: np.ndarray  # the state the attempt reached [d_f]
-    implicit_ok: bool | None = True  # the attempt respected the implicit objective (None: does not count)
-    primitive: int | None = None  # the primitive label executed (tasks that have one)
-    subgoal_reached: bool = False  # this chunk completed one sub-goal (multi-goal tasks)
-
-    @property
-    def failure(self) -> bool:
-        """The attempt ended without solving the task or reaching a sub-goal."""
-        return self.attempt_over and not self.success and not self.subgoal_reached
-
-
-@dataclasses.dataclass
-class Demonstration:
-    """One chunk of the scripted demonstrator: L waypoints and its mode label."""
-
-    chunk: np.ndarray  # [L, d_a], env units
-    mode: int = 0
 
 
 class TaskEnv(EnvBase):
