@@ -7,7 +7,8 @@ from typing import Any
 
 from ccdp.errors import RecipeError
 from ccdp.experts.base import Expert, ExpertView
-from ccdp.experts.spec import (_as_dict, check_action_shape, check_spec_keys, spec_condition_dropout,
+from ccdp.experts.energy import PARAMETERIZATIONS, parameterize
+from ccdp.experts.spec import (_as_dict, check_action_shape, check_spec_keys, spec_choice, spec_condition_dropout,
                                spec_condition_names, spec_conditions)
 
 ExpertFactory = Callable[[dict, tuple, dict], Expert]
@@ -45,6 +46,8 @@ def build_expert(
 
     Errors are :class:`RecipeError` with the key relative to the entry (``type``,
     ``conditions``, ``hidden``, …). Nullable when ``condition_dropout > 0`` or ``nullable: true``.
+    ``parameterization: energy`` (any type) predicts ε as the gradient of a scalar energy
+    (:mod:`ccdp.experts.energy`); the default ``eps`` uses the factory's net as it is.
     """
     spec = _as_dict(spec)
     action_shape = check_action_shape(action_shape)
@@ -56,11 +59,13 @@ def build_expert(
         raise RecipeError(f"unknown expert type {kind!r} (known: {', '.join(registered_experts())})", key="type")
     spec_conditions(spec, condition_shapes)
     dropout = spec_condition_dropout(spec)
+    parameterization = spec_choice(spec, "parameterization", "eps", PARAMETERIZATIONS)
     expert = _REGISTRY[kind](spec, action_shape, condition_shapes)
     if not isinstance(expert, Expert):
         raise TypeError(f"the factory of expert type {kind!r} returned {type(expert).__name__}, not an Expert")
     expert.name = name if name is not None else spec.get("name", expert.name)
     expert.condition_dropout = dropout
+    expert.core.net = parameterize(expert.core.net, parameterization, residual="residual" in spec)  # energy: ε = ∇_a E (ccdp/experts/energy.py)
     expert.core.complete(condition_shapes, action_shape)
     return expert
 

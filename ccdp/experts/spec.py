@@ -13,7 +13,7 @@ from typing import Any
 from ccdp.errors import RecipeError
 
 #: Spec keys every expert type accepts.
-COMMON_SPEC_KEYS = ("type", "conditions", "condition_dropout", "nullable", "name")
+COMMON_SPEC_KEYS = ("type", "conditions", "condition_dropout", "nullable", "name", "parameterization")
 #: Spec keys that are not about the architecture (data, training, views); factories ignore them.
 NON_ARCHITECTURE_KEYS = ("data", "train", "from", "residual")
 

@@ -1,0 +1,5 @@
+# expect: experts.policy.parameterization
+task: reach2d
+experts:
+  policy: {type: mlp, conditions: [observation], parameterization: score}
+graph: policy
