@@ -13,9 +13,16 @@ A second table samples ONE action chunk end to end (a ``CCDPPolicy``: every deno
 step of the sampler, DDPM over T = 100 by default, plus un-normalizing and clipping)
 with the CCDP graph at N ∈ {0, 1, 2, 4, 8, 16} recorded failures and with DP (one expert
 on [observation, history], ``graph: policy``), timed round-robin in the same
-repetitions, as ratios CCDP(N) / DP and CCDP(N) / CCDP(0).
+repetitions, as ratios CCDP(N) / DP and CCDP(N) / CCDP(0). CCDP comes in three builds:
+``separate`` (four networks, as recipes/door_opening/ccdp.yaml), ``shared`` (the four experts
+are views of ONE nullable network on [observation, history, failure], as
+recipes/reach2d/ccdp_shared.yaml, evaluated fused: prior, state, history and all N recovery
+members in one stacked call per step, :mod:`ccdp.composers.fused`) and ``shared, unfused``
+(the same views with ``compose(..., fuse=False)``: one call per view). Issue 10's goal:
+shared CCDP at N = 16 ≤ 2× DP at batch 1. Separate networks cannot meet it at batch 1: each
+step reads four networks' weights where DP reads one.
 
-    python benchmarks/composition.py [--repeats 30] [--threads 1] [--parts eps sampling]
+    python benchmarks/composition.py [--repeats 30] [--threads 1] [--parts eps sampling] [--clock wall|cpu]
 """
 
 from __future__ import annotations
@@ -30,10 +37,11 @@ from tensordict import TensorDict
 from ccdp import keys
 from ccdp.composers import compose
 from ccdp.diffusion import build_sampler, build_schedule
-from ccdp.experts import Normalizer, build_expert
+from ccdp.experts import ExpertView, Normalizer, build_expert
 from ccdp.policy import CCDPPolicy
 
 HIDDEN = [256, 512, 1024]
+GRAPH_FORMULA = "prior + state − prior + history − prior + Σ_failures (recovery − prior)"
 GRAPH = {
     "base": "prior",
     "terms": [
@@ -55,6 +63,18 @@ def build(action_shape, obs_dim, history_dim, device):
                                  ("recovery", ["failure"]), ("policy", ["observation", "history"])]
     }
     return experts, z_dim
+
+
+def build_shared(action_shape, obs_dim, history_dim, device) -> dict:
+    """prior, state, history, recovery as views of ONE nullable network (recipes/reach2d/ccdp_shared.yaml's layout)."""
+    z_dim = action_shape[0] * action_shape[1]
+    shapes = {"observation": (obs_dim,), "history": (history_dim,), "failure": (z_dim,)}
+    torch.manual_seed(0)
+    net = build_expert({"type": "mlp", "conditions": ["observation", "history", "failure"], "hidden": HIDDEN,
+                        "condition_dropout": 0.2}, action_shape=action_shape, condition_shapes=shapes,
+                       name="net").to(device).eval()
+    return {name: ExpertView(net, conditions, name=name) for name, conditions in
+            [("prior", []), ("state", ["observation"]), ("history", ["history"]), ("recovery", ["failure"])]}
 
 
 def make_td(batch, n_failures, action_shape, obs_dim, history_dim, z_dim, device):
@@ -93,12 +113,16 @@ def sync(device):
         torch.cuda.synchronize()
 
 
+CLOCKS = {"wall": time.perf_counter, "cpu": time.thread_time}
+clock = time.perf_counter  # set by --clock
+
+
 def timed(fn, device) -> float:
     sync(device)
-    start = time.perf_counter()
+    start = clock()
     fn()
     sync(device)
-    return time.perf_counter() - start
+    return clock() - start
 
 
 def measure_round_robin(fns: dict, repeats: int, warmup: int, budget_s: float, device) -> dict:
@@ -116,41 +140,48 @@ def measure_round_robin(fns: dict, repeats: int, warmup: int, budget_s: float, d
     return {name: statistics.median(values) for name, values in times.items()}
 
 
-def make_policy(graph, experts, action_shape, sampler_spec: dict, device) -> CCDPPolicy:
+def make_policy(graph, experts, action_shape, sampler_spec: dict, device, fuse: bool = True) -> CCDPPolicy:
     """The rollout's policy over ``graph``: sampler + composed ε + un-normalizing and clipping."""
     schedule = build_schedule({"schedule": "cosine", "steps": 100}).to(device)
     sampler = build_sampler(sampler_spec, schedule)
     L, D = action_shape
-    return CCDPPolicy(compose(graph, experts).to(device), sampler, Normalizer(D).to(device), predict=L, execute=L,
+    return CCDPPolicy(compose(graph, experts, fuse=fuse).to(device), sampler, Normalizer(D).to(device), predict=L, execute=L,
                       action_low=[-1.0] * D, action_high=[1.0] * D, seed=0).to(device)
 
 
 def sampling_table(experts, args, action_shape, z_dim, device) -> None:
-    """One action chunk per call, CCDP at each N vs DP, timed round-robin in the same repetitions."""
+    """One action chunk per call, CCDP (separate, shared fused, shared unfused) at each N vs DP, round-robin."""
     sampler_spec = {"type": args.sampler, **({"steps": args.sampler_steps} if args.sampler == "ddim" else {})}
-    ccdp = make_policy(GRAPH, experts, action_shape, sampler_spec, device)
+    shared = build_shared(action_shape, args.obs_dim, args.history_dim, device)
+    builds = {"separate": make_policy(GRAPH, experts, action_shape, sampler_spec, device),
+              "shared": make_policy(GRAPH, shared, action_shape, sampler_spec, device),
+              "shared, unfused": make_policy(GRAPH, shared, action_shape, sampler_spec, device, fuse=False)}
+    builds = {name: policy for name, policy in builds.items() if name in args.builds}
     dp = make_policy("policy", experts, action_shape, sampler_spec, device)
-    steps = len(ccdp.sampler.timesteps())
+    steps = len(dp.sampler.timesteps())
     print(f"\nsampling one action chunk: {args.sampler} ({steps} denoising steps), CCDPPolicy "
-          f"(CCDP: {ccdp.eps.formula()};  DP: {dp.eps.formula()}); medians, ratios from the same repetitions")
+          f"(CCDP: {GRAPH_FORMULA};  DP: {dp.eps.formula()}); medians, ratios from the same repetitions")
     rows = {}
     with torch.no_grad():
         for batch in args.sample_batches:
             tds = {n: make_td(batch, n, action_shape, args.obs_dim, args.history_dim, z_dim, device)
                    for n in args.sample_failures}
             fns = {"dp": lambda td=tds[args.sample_failures[0]]: dp(td.clone())}
-            for n, td in tds.items():
-                fns[n] = lambda td=td: ccdp(td.clone())
+            for name, policy in builds.items():
+                for n, td in tds.items():
+                    fns[name, n] = lambda td=td, policy=policy: policy(td.clone())
             medians = measure_round_robin(fns, args.sample_repeats, 1, args.budget, device)
             for n in args.sample_failures:
-                rows[batch, n] = (medians["dp"], medians[n])
-    header = f"{'batch':>5} {'N':>4} | {'DP ms':>9} {'CCDP ms':>9} | {'CCDP/DP':>8} {'CCDP(N)/CCDP(0)':>16}"
+                rows[batch, n] = (medians["dp"], {name: medians[name, n] for name in builds})
+    header = (f"{'batch':>5} {'N':>4} | {'DP ms':>8} | " + " | ".join(f"{name + ' ms':>19} {'/DP':>6}" for name in builds))
     print(header)
     print("-" * len(header))
-    for (batch, n), (t_dp, t_ccdp) in rows.items():
-        zero = rows.get((batch, 0), (None, None))[1]
-        rel = f"{t_ccdp / zero:>15.2f}x" if zero else f"{'—':>16}"
-        print(f"{batch:>5} {n:>4} | {t_dp * 1e3:>9.2f} {t_ccdp * 1e3:>9.2f} | {t_ccdp / t_dp:>7.2f}x {rel}")
+    for (batch, n), (t_dp, times) in rows.items():
+        print(f"{batch:>5} {n:>4} | {t_dp * 1e3:>8.2f} | "
+              + " | ".join(f"{times[name] * 1e3:>19.2f} {times[name] / t_dp:>5.2f}x" for name in builds))
+    if "shared" in builds and (1, 16) in rows:
+        ratio = rows[1, 16][1]["shared"] / rows[1, 16][0]
+        print(f"\nshared CCDP at N = 16, batch 1: {ratio:.2f}x DP ({'meets' if ratio <= 2.0 else 'MISSES'} issue 10's ≤ 2.00x)")
 
 
 def main(argv=None):
@@ -165,6 +196,8 @@ def main(argv=None):
     parser.add_argument("--obs-dim", type=int, default=10)
     parser.add_argument("--history-dim", type=int, default=24)
     parser.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (e.g. 1)")
+    parser.add_argument("--clock", choices=list(CLOCKS), default="wall",
+                        help="wall (perf_counter) or cpu (this thread's CPU time, for a loaded machine; CPU only)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--parts", nargs="+", choices=["eps", "sampling"], default=["eps", "sampling"],
                         help="which tables: one ε evaluation, and/or sampling one action chunk")
@@ -173,8 +206,12 @@ def main(argv=None):
     parser.add_argument("--sample-batches", type=int, nargs="+", default=[1], help="batch sizes (chunks per call)")
     parser.add_argument("--sample-repeats", type=int, default=10, help="timed repetitions per sampling case")
     parser.add_argument("--sampler", choices=["ddpm", "ddim"], default="ddpm")
+    parser.add_argument("--builds", nargs="+", choices=["separate", "shared", "shared, unfused"],
+                        default=["separate", "shared", "shared, unfused"], help="CCDP builds in the sampling table")
     parser.add_argument("--sampler-steps", type=int, default=10, help="DDIM steps (with --sampler ddim)")
     args = parser.parse_args(argv)
+    global clock
+    clock = CLOCKS[args.clock]
 
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -184,7 +221,7 @@ def main(argv=None):
     composed = compose(GRAPH, experts).to(device)
     single = experts["state"]
     print(f"ccdp composition benchmark: MLP experts {HIDDEN}, action chunk {action_shape}, z dim {z_dim}, "
-          f"device {device}, threads {torch.get_num_threads()}, torch {torch.__version__}")
+          f"device {device}, threads {torch.get_num_threads()}, torch {torch.__version__}, {args.clock} clock")
     print(f"graph: {composed.formula()}")
     if "eps" in args.parts:
         eps_tables(experts, composed, single, args, action_shape, z_dim, device)

@@ -27,17 +27,16 @@ same interleaved run, for before/after numbers. ``--breakdown`` adds, per batch,
 time goes: the sampler alone (an ε module that only writes a constant), and 100 calls each of the
 composed ε module, the expert TensorDictModule, ``Expert.predict`` and the bare network.
 
-``--prototypes`` adds three ε modules, built here outside the package, that measure what the
-composer and expert plumbing would save (issue 12; to delete once compose/experts adopt them):
-``P1`` a single-expert graph calls ``ExpertCore.predict`` straight from the TensorDict (no
-``_GraphEps`` / ``_Scope`` walk, no second TensorDictModule); ``P2`` also normalizes the conditions
-once per chunk (they are the same tensor at every step) and calls the net directly; ``P3`` also
-evaluates the MLP's first layer from tables under no_grad: the time embedding's contribution per
-timestep ([T, H], once) and the conditions' contribution per chunk, so a step is
-``linear(a^k) + T[t] + C`` and the remaining layers. Each checks its sample against ``ccdp``'s.
+The prototypes of the last session (P1 a lone-expert graph called straight from the TensorDict,
+P2 conditions normalized once per chunk, P3 the time embedding from a table) now live in the
+package: ``ComposedEps``'s lone-expert path, ``ExpertCore.net_condition``'s memo and
+``TimeEmbedding``'s per-(batch, k) lookup (:mod:`ccdp.experts.memo`), all bit-exact.
 
-    python benchmarks/step_overhead.py [--batches 1 16 100] [--repeats 15] [--threads 1] [--steps 100]
-                                       [--baseline FILE] [--breakdown] [--prototypes]
+``--clock cpu`` times this thread's CPU time instead of the wall clock: on a machine shared with
+other processes the wall clock counts the time they hold the core.
+
+    python benchmarks/step_overhead.py [--batches 1 16 100] [--repeats 15] [--threads 1] [--steps 100] [--clock wall|cpu]
+                                       [--baseline FILE] [--breakdown]
 """
 
 from __future__ import annotations
@@ -60,7 +59,6 @@ from ccdp.experts import build_expert  # noqa: E402
 ACTION_SHAPE = (1, 2)
 OBS_DIM = 2
 HIDDEN = [128, 128, 128]
-PEERS = ("peer", "peer, ccdp net")
 
 
 def ccdp_dp():
@@ -132,88 +130,6 @@ def contenders(batch: int, steps: int, baseline=None) -> dict:
     return runs
 
 
-class P1SingleExpert:
-    """Prototype: a lone-expert graph as ``td -> td.set(eps, core.predict(...))``."""
-
-    def __init__(self, expert):
-        self.core, self.keys = expert.core, dict(expert.condition_keys)
-
-    def __call__(self, td):
-        conditions = {c: td.get(k, None) for c, k in self.keys.items()}
-        return td.set(keys.EPS, self.core.predict(td.get(keys.NOISY_ACTION), td.get(keys.TIMESTEP), conditions))
-
-
-class P2ConditionCache(P1SingleExpert):
-    """Prototype: P1, conditions normalized once per chunk (keyed on the tensor and the versions), net called directly."""
-
-    def __init__(self, expert):
-        super().__init__(expert)
-        self.cache = {}
-
-    def condition(self, name, value):
-        normalizer = self.core.normalizers[name]
-        key = (value._version, normalizer.low._version, normalizer.high._version)
-        hit = self.cache.get(name)
-        if hit is not None and hit[0] is value and hit[1] == key:
-            return hit[2]
-        out = self.core.condition_input(name, value, None, value.shape[0], value, None)
-        self.cache[name] = (value, key, out)
-        return out
-
-    def __call__(self, td):
-        inputs = [self.condition(c, td.get(k)) for c, k in self.keys.items()]
-        return td.set(keys.EPS, self.core.net(td.get(keys.NOISY_ACTION), td.get(keys.TIMESTEP), *inputs))
-
-
-class P3FirstLayerTables(P2ConditionCache):
-    """Prototype: P2, and the concat-MLP's first layer from a per-timestep table and a per-chunk condition term."""
-
-    def __init__(self, expert, num_train_steps: int):
-        super().__init__(expert)
-        net = self.net = expert.core.net
-        width = net.action_shape[0] * net.action_shape[1]
-        weight, self.bias = net.layers[0].weight, net.layers[0].bias
-        embed = net.time_embedding.dim
-        self.w_action, self.w_time = weight[:, :width], weight[:, width:width + embed]
-        self.w_cond = weight[:, width + embed:]
-        with torch.no_grad():  # a real one would rebuild these when the parameters' versions change
-            self.time_table = net.time_embedding(torch.arange(num_train_steps)) @ self.w_time.T  # [T, H]
-        self.terms = {}
-
-    def __call__(self, td):
-        x = td.get(keys.NOISY_ACTION)
-        (name, key), = self.keys.items()
-        value = td.get(key)
-        hit = self.terms.get(name)
-        if hit is None or hit[0] is not value:
-            hit = self.terms[name] = (value, nn.functional.linear(self.condition(name, value), self.w_cond, self.bias))
-        net = self.net
-        h = net.activation(nn.functional.linear(x.reshape(x.shape[0], -1), self.w_action)
-                           + self.time_table[td.get(keys.TIMESTEP)] + hit[1])
-        for layer in net.layers[1:]:
-            h = net.activation(layer(h))
-        return td.set(keys.EPS, net.out(h).reshape(x.shape))
-
-
-def prototypes(batch: int, steps: int) -> dict:
-    """ccdp's DP sampled through each prototype ε module; checks each against ccdp's sample first."""
-    torch.manual_seed(0)
-    expert, eps = ccdp_dp()
-    sampler = DDPMSampler(NoiseSchedule.cosine(steps))
-    td = TensorDict({keys.OBSERVATION: torch.rand(batch, OBS_DIM) * 2 - 1}, batch_size=[batch])
-    generator = torch.Generator().manual_seed(0)
-    modules = {"P1": P1SingleExpert(expert), "P2": P2ConditionCache(expert), "P3": P3FirstLayerTables(expert, steps)}
-    with torch.no_grad():
-        reference = sampler.sample(eps, td, ACTION_SHAPE, torch.Generator().manual_seed(1))
-        for name, module in modules.items():
-            out = sampler.sample(module, td, ACTION_SHAPE, torch.Generator().manual_seed(1))
-            difference = (out - reference).abs().max().item()
-            print(f"      {name} at batch {batch}: " + ("bit-equal to ccdp" if torch.equal(out, reference)
-                                                       else f"max |difference| to ccdp {difference:.1e}"))
-    return {name: (lambda module=module: sampler.sample(module, td, ACTION_SHAPE, generator))
-            for name, module in modules.items()}
-
-
 def breakdown(batch: int, steps: int) -> dict:
     """Parts of one chunk: the sampler with a constant ε, and `steps` calls of each layer of the ε module."""
     torch.manual_seed(0)
@@ -252,6 +168,10 @@ def breakdown(batch: int, steps: int) -> dict:
     }
 
 
+CLOCKS = {"wall": time.perf_counter, "cpu": time.thread_time}
+clock = time.perf_counter  # set by --clock
+
+
 def best_of(runs: dict, repeats: int) -> dict:
     """Best wall time (s) of each callable; every repeat runs each once, in turn (interleaved)."""
     with torch.no_grad():
@@ -261,9 +181,9 @@ def best_of(runs: dict, repeats: int) -> dict:
         best = {name: float("inf") for name in runs}
         for _ in range(repeats):
             for name, fn in runs.items():
-                start = time.perf_counter()
+                start = clock()
                 fn()
-                best[name] = min(best[name], time.perf_counter() - start)
+                best[name] = min(best[name], clock() - start)
     return best
 
 
@@ -272,21 +192,23 @@ def main() -> None:
     parser.add_argument("--batches", type=int, nargs="+", default=[1, 16, 100])
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--clock", choices=list(CLOCKS), default="wall",
+                        help="wall (perf_counter) or cpu (this thread's CPU time: not counting the time other "
+                             "processes hold the core, for a loaded machine)")
     parser.add_argument("--steps", type=int, default=100)
     parser.add_argument("--baseline", help="another samplers.py to time as 'ccdp (baseline)'")
     parser.add_argument("--breakdown", action="store_true", help="also time the parts of a ccdp chunk")
-    parser.add_argument("--prototypes", action="store_true", help="also time the composer/expert prototypes")
     args = parser.parse_args()
+    global clock
+    clock = CLOCKS[args.clock]
     baseline = load_baseline(args.baseline) if args.baseline else None
     torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, {args.threads} thread(s), {args.steps} DDPM steps, best of {args.repeats}, "
-          f"ms per chunk")
+          f"ms per chunk ({args.clock} clock)")
     names = None
     for batch in args.batches:
         runs = contenders(batch, args.steps, baseline)
         parts = breakdown(batch, args.steps) if args.breakdown else {}
-        if args.prototypes:
-            runs.update(prototypes(batch, args.steps))
         best = best_of({**runs, **{f"part: {n}": fn for n, fn in parts.items()}}, args.repeats)
         ms = {n: 1e3 * s for n, s in best.items()}
         if names is None:
@@ -298,9 +220,6 @@ def main() -> None:
               + f" {ms['ccdp'] / ms['peer']:>10.2f} {ms['ccdp'] / ms['peer, ccdp net']:>20.2f}"
               f" {ms['ccdp'] / ms['floor']:>10.2f}"
               + (f" {ms['ccdp (baseline)'] / ms['peer']:>14.2f}" if baseline else ""))
-        if args.prototypes:
-            ratios = [", ".join(f"{n} {ms[n] / ms[peer]:.2f}" for n in ("P1", "P2", "P3")) for peer in PEERS]
-            print(f"      prototypes / peer: {ratios[0]}; / peer (ccdp net): {ratios[1]}")
         if parts:
             print("      parts (ms per chunk, each layer including the ones below it): "
                   + ", ".join(f"{n} {ms['part: ' + n]:.2f}" for n in parts))

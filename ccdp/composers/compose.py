@@ -13,6 +13,11 @@ Evaluation, per call (one denoising step):
   members are never evaluated, so they contribute exactly nothing. Experts of a
   foreach sub-graph that do not read ``failure`` are evaluated once, at the
   outer batch, and gathered.
+- Experts that are views of one network (the prior, state and recovery views of a
+  shared denoiser) are evaluated in ONE stacked call per step, the foreach members
+  included (:mod:`ccdp.composers.fused`; ``fuse=False`` evaluates each alone).
+- A lone expert (DP's ``graph: policy``) is called directly, and the module reads
+  and writes the TensorDict through :mod:`ccdp.tdio` (per-step cost, issue 12).
 - Non-finite guard (``nonfinite="base"``, the default): where a term's ε is not
   finite for a batch element (or failure member), that element uses the base ε
   for that term, i.e. the term contributes 0 there. ``nonfinite="propagate"``
@@ -30,7 +35,6 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import Any, Iterator
 
 import torch
@@ -38,51 +42,18 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
 
-from ccdp import keys
+from ccdp import keys, tdio
+from ccdp.composers.fused import SharedNetworks
 from ccdp.composers.graph import Composition, ExpertNode, Node, Term, parse_graph
+from ccdp.composers.scope import ACTION, FOREACH_SETS, TIMESTEP, ForeachSet, Scope, member_scope  # noqa: F401
 from ccdp.composers.weights import ConstantWeight, WeightContext
 from ccdp.errors import RecipeError
+from ccdp.experts.base import Expert, ExpertView
 
 NONFINITE = ("base", "propagate")
 
 
-@dataclass(frozen=True)
-class ForeachSet:
-    """A set a ``foreach`` term ranges over: its tensordict entries and the condition it binds."""
-
-    condition: str
-    features: tuple
-    mask: tuple
-
-
-FOREACH_SETS = {
-    "failures": ForeachSet(condition="failure", features=keys.FAILURE_FEATURES, mask=keys.FAILURE_MASK),
-}
-
-_ACTION = "action"
-_TIMESTEP = "timestep"
 _HAS_FAILURE = ("has_failure",)  # a scope-cache entry; expert names are plain strings
-
-
-class _Scope:
-    """The inputs at one batch size: the root batch, or the members of a ``foreach``.
-
-    A member scope gathers its parent's tensors by ``index`` (member -> parent row)
-    on first use, except the ``bound`` ones (the foreach's condition).
-    """
-
-    def __init__(self, values: dict, parent: "_Scope | None" = None, index: torch.Tensor | None = None):
-        self.values = values
-        self.parent = parent
-        self.index = index
-        self.bound = frozenset(values) if parent is not None else frozenset()
-        self.cache: dict[Any, torch.Tensor | None] = {}
-
-    def get(self, name: Any) -> torch.Tensor | None:
-        if name not in self.values:
-            value = self.parent.get(name) if self.parent is not None else None
-            self.values[name] = value[self.index] if value is not None else None
-        return self.values[name]
 
 
 class _GraphEps(nn.Module):
@@ -95,12 +66,17 @@ class _GraphEps(nn.Module):
         input_names: list,
         num_train_steps: int | None,
         nonfinite: str,
+        fuse: bool = True,
     ):
         super().__init__()
         self.graph = graph
         self.names = list(experts)
         self.expert_list = nn.ModuleList(experts.values())  # a list: any expert name is allowed
         self.index = {name: i for i, name in enumerate(self.names)}
+        # name -> the ExpertCore its predict calls, where the expert's class keeps Expert's / ExpertView's predict
+        # (the composer hands it exactly the expert's conditions, so the view's filtering is a no-op)
+        self.cores = {name: (expert.core, expert) for name, expert in experts.items() if _plain_predict(expert)}
+        self.shared = SharedNetworks(self.cores) if fuse else None  # views of one net: one stacked call
         self.input_names = input_names
         self.num_train_steps = num_train_steps
         self.nonfinite = nonfinite
@@ -108,15 +84,29 @@ class _GraphEps(nn.Module):
     def expert(self, name: str) -> nn.Module:
         return self.expert_list[self.index[name]]
 
+    def predict(self, name: str, noisy_action, t, conditions: dict) -> torch.Tensor:
+        """Expert ``name``'s ε for exactly its conditions (straight through its core when its predict is the plain one)."""
+        direct = self.cores.get(name)
+        if direct is None:
+            return self.expert(name).predict(noisy_action, t, conditions)
+        core, expert = direct
+        return core.predict(noisy_action, t, conditions, None, expert.name)
+
     def forward(self, *tensors: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
         """-> (ε̂ [B, L, D], Σ_i γ_i ‖ε_i‖² [B])."""
+        if isinstance(self.graph, ExpertNode):  # a lone expert (DP): its ε, without the scope machinery
+            conditions = {name[1]: value for name, value in zip(self.input_names[2:], tensors[2:])}
+            eps = self.predict(self.names[0], tensors[0], tensors[1], conditions)
+            return eps, _sqnorm(eps)
         values = dict(zip(self.input_names, tensors))
-        root = _Scope(values)
+        root = Scope(values)
+        if self.shared:
+            self.shared.prefetch(self.graph, root, _sqnorm)
         return self.node_eps(self.graph, root)
 
     # -- evaluation: every value is a pair (ε [B, ...], Σγ‖ε‖² [B]) ---------------------------------
 
-    def node_eps(self, node: Node, scope: _Scope) -> tuple[torch.Tensor, torch.Tensor]:
+    def node_eps(self, node: Node, scope: Scope) -> tuple[torch.Tensor, torch.Tensor]:
         if isinstance(node, ExpertNode):
             return self.expert_eps(node.name, scope)
         base, base_q = self.node_eps(node.base, scope)
@@ -132,7 +122,7 @@ class _GraphEps(nn.Module):
             out, out_q = out + _times(diff, factor), out_q + _times(diff_q, factor)
         return out, out_q
 
-    def expert_eps(self, name: str, scope: _Scope) -> tuple[torch.Tensor, torch.Tensor]:
+    def expert_eps(self, name: str, scope: Scope) -> tuple[torch.Tensor, torch.Tensor]:
         if name in scope.cache:
             return scope.cache[name]
         expert = self.expert(name)
@@ -141,28 +131,18 @@ class _GraphEps(nn.Module):
             value = eps[scope.index], q[scope.index]
         else:
             conditions = {c: scope.get(("condition", c)) for c in expert.conditions}
-            eps = expert.predict(scope.get(_ACTION), scope.get(_TIMESTEP), conditions)
-            value = eps, eps.square().flatten(1).sum(1)
+            eps = self.predict(name, scope.get(ACTION), scope.get(TIMESTEP), conditions)
+            value = eps, _sqnorm(eps)
         scope.cache[name] = value
         return value
 
-    def foreach_diff(self, term: Term, scope: _Scope, base: torch.Tensor, base_q: torch.Tensor):
+    def foreach_diff(self, term: Term, scope: Scope, base: torch.Tensor, base_q: torch.Tensor):
         """Σ_i (ε_term(z_i) − ε_base) over the valid members i, per element: one batched call (and its Σγ‖ε‖²)."""
-        members = FOREACH_SETS[term.foreach]
-        features = scope.get(("set", term.foreach, "features"))
-        if features is None or features.shape[1] == 0:
+        found = member_scope(scope, term.foreach)
+        if found is None:
             return torch.zeros_like(base), torch.zeros_like(base_q)
-        batch, size = features.shape[:2]
-        mask = scope.get(("set", term.foreach, "mask"))
-        if mask is None:
-            mask = torch.ones(batch, size, dtype=torch.bool, device=features.device)
-        mask = mask.to(torch.bool)
-        valid = mask.reshape(-1).nonzero().squeeze(1)
-        if valid.numel() == 0:
-            return torch.zeros_like(base), torch.zeros_like(base_q)
-        rows = torch.div(valid, size, rounding_mode="floor")
-        bound = {("condition", members.condition): features.flatten(0, 1)[valid]}
-        member_eps, member_q = self.node_eps(term.node, _Scope(bound, parent=scope, index=rows))
+        members, rows, batch, _ = found
+        member_eps, member_q = self.node_eps(term.node, members)
         diff, finite = self.guard(member_eps - base[rows], with_mask=True)
         total = torch.zeros_like(base).index_add_(0, rows, diff)
         total_q = torch.zeros_like(base_q).index_add_(0, rows, _keep(member_q - base_q[rows], finite))
@@ -172,15 +152,15 @@ class _GraphEps(nn.Module):
             total, total_q = _times(total, 1.0 / count), total_q / count
         return total, total_q
 
-    def factor(self, term: Term, scope: _Scope) -> float | torch.Tensor:
+    def factor(self, term: Term, scope: Scope) -> float | torch.Tensor:
         """s·w: a number, or [B] where the weight varies per batch element."""
         if isinstance(term.weight, ConstantWeight):
             return term.sign * term.weight.weight
         has_failure = self.has_failure(scope) if term.weight.needs_failures else None
-        weight = term.weight.value(WeightContext(scope.get(_TIMESTEP), has_failure, self.num_train_steps))
+        weight = term.weight.value(WeightContext(scope.get(TIMESTEP), has_failure, self.num_train_steps))
         return term.sign * weight
 
-    def has_failure(self, scope: _Scope) -> torch.Tensor | None:
+    def has_failure(self, scope: Scope) -> torch.Tensor | None:
         """[B] bool: whether each element of ``scope`` has at least one valid failure."""
         if _HAS_FAILURE not in scope.cache:
             if scope.parent is None:
@@ -201,6 +181,20 @@ class _GraphEps(nn.Module):
         finite = torch.isfinite(diff).flatten(1).all(dim=1)
         out = torch.where(finite.reshape(-1, *(1,) * (diff.ndim - 1)), diff, diff.new_zeros(()))
         return (out, finite) if with_mask else out
+
+
+def _sqnorm(eps: torch.Tensor) -> torch.Tensor:
+    """‖ε‖² per row [B] (two ops; the same bits as ``eps.square().flatten(1).sum(1)``, which takes three)."""
+    return (eps * eps).sum(_ROW_DIMS.get(eps.dim()) or tuple(range(1, eps.dim())))
+
+
+_ROW_DIMS = {2: (1,), 3: (1, 2)}
+
+
+def _plain_predict(expert: nn.Module) -> bool:
+    """Whether ``expert.predict`` is Expert's or ExpertView's own (not a subclass's override)."""
+    return (isinstance(expert, Expert) and type(expert).predict is Expert.predict) or (
+        isinstance(expert, ExpertView) and type(expert).predict is ExpertView.predict)
 
 
 def _times(value: torch.Tensor, factor: float | torch.Tensor) -> torch.Tensor:
@@ -231,6 +225,27 @@ class ComposedEps(TensorDictModule):
 
     def __init__(self, graph_eps: _GraphEps, in_keys: list):
         super().__init__(graph_eps, in_keys=in_keys, out_keys=[keys.EPS, keys.EPS_MIX_SQNORM])
+        # a lone plain expert (DP): (its name in the graph, the condition names, their keys), called straight from td
+        lone = isinstance(graph_eps.graph, ExpertNode) and graph_eps.names[0] in graph_eps.cores
+        self.lone = (graph_eps.names[0], [name[1] for name in graph_eps.input_names[2:]], in_keys[2:]) if lone else None
+
+    def forward(self, *args, **kwargs) -> TensorDictBase:
+        """TensorDictModule's call (a missing input is None), with its per-call dispatch skipped in the
+        plain case (one TensorDict in, nothing else): a sampler calls this once per denoising step."""
+        if len(args) != 1 or kwargs or not isinstance(args[0], TensorDictBase):
+            return super().forward(*args, **kwargs)
+        tensordict = args[0]
+        if self.lone is not None:
+            name, conditions, condition_keys = self.lone
+            core, expert = self.module.cores[name]
+            eps = core.predict(tdio.get(tensordict, keys.NOISY_ACTION), tdio.get(tensordict, keys.TIMESTEP),
+                               {c: tdio.get(tensordict, key) for c, key in zip(conditions, condition_keys)},
+                               None, expert.name)
+            mix = _sqnorm(eps)
+        else:
+            eps, mix = self.module.forward(*[tdio.get(tensordict, key) for key in self.in_keys])
+        tdio.put(tensordict, keys.EPS, eps)
+        return tdio.put(tensordict, keys.EPS_MIX_SQNORM, mix)
 
     @property
     def graph(self) -> Node:
@@ -257,6 +272,7 @@ def compose(
     *,
     num_train_steps: int | None = None,
     nonfinite: str = "base",
+    fuse: bool = True,
 ) -> ComposedEps:
     """Compiles ``graph`` (a spec of DESIGN.md §5 or a parsed node) over ``experts``.
 
@@ -265,6 +281,8 @@ def compose(
         experts: name -> :class:`~ccdp.experts.Expert` / :class:`~ccdp.experts.ExpertView`.
         num_train_steps: T, the experts' number of training diffusion steps; needed by schedule weights.
         nonfinite: ``"base"`` (guard, default) or ``"propagate"``; see the module docstring.
+        fuse: evaluate the experts that share one network (views) in one stacked call per step
+            (:mod:`ccdp.composers.fused`); False evaluates each on its own.
 
     Raises:
         RecipeError: with the key relative to the graph.
@@ -319,7 +337,7 @@ def compose(
         sets.add("failures")
 
     in_keys: list = [keys.NOISY_ACTION, keys.TIMESTEP]
-    input_names: list = [_ACTION, _TIMESTEP]
+    input_names: list = [ACTION, TIMESTEP]
     for c, key in condition_keys.items():
         in_keys.append(key)
         input_names.append(("condition", c))
@@ -327,7 +345,7 @@ def compose(
         members = FOREACH_SETS[name]
         in_keys += [members.features, members.mask]
         input_names += [("set", name, "features"), ("set", name, "mask")]
-    return ComposedEps(_GraphEps(node, used_experts, input_names, num_train_steps, nonfinite), in_keys)
+    return ComposedEps(_GraphEps(node, used_experts, input_names, num_train_steps, nonfinite, fuse), in_keys)
 
 
 def _walk(node: Node, path: str = "", bound: frozenset = frozenset()) -> Iterator[tuple[str, Term | None, frozenset]]:

@@ -7,6 +7,8 @@ import math
 import torch
 from torch import nn
 
+from ccdp.experts.memo import TensorMemo, memo_usable
+
 ACTIVATIONS = {"mish": nn.Mish, "silu": nn.SiLU}
 
 
@@ -33,7 +35,14 @@ def sinusoidal_embedding(t: torch.Tensor, dim: int, freqs: torch.Tensor | None =
 
 
 class TimeEmbedding(nn.Module):
-    """k -> sinusoidal(k) -> Linear -> Mish -> Linear: ``[B] -> [B, dim]`` (Chi et al.)."""
+    """k -> sinusoidal(k) -> Linear -> Mish -> Linear: ``[B] -> [B, dim]`` (Chi et al.).
+
+    Sampling looks it up: a sampler's timestep tensor holds one k for every row (a stride-0
+    view, see :mod:`ccdp.diffusion.sampler_base`), so under ``torch.no_grad`` the embedding of
+    (B, k) is computed once, at that batch size B (a matrix product's rounding depends on B), and
+    kept while the MLP's parameters are unchanged (:class:`~ccdp.experts.memo.TensorMemo`): later
+    chunks get the very same rows for one lookup instead of eight ops.
+    """
 
     def __init__(self, dim: int, hidden_factor: int = 4):
         super().__init__()
@@ -42,9 +51,27 @@ class TimeEmbedding(nn.Module):
         self.mlp = nn.Sequential(
             nn.Linear(dim, dim * hidden_factor), nn.Mish(), nn.Linear(dim * hidden_factor, dim)
         )
+        self.memo = TensorMemo(size=1024)
+
+    def compute(self, t: torch.Tensor) -> torch.Tensor:
+        return self.mlp(sinusoidal_embedding(t, self.dim, self.freqs))
 
     def forward(self, t: torch.Tensor) -> torch.Tensor:
-        return self.mlp(sinusoidal_embedding(t, self.dim, self.freqs))
+        rows = t.shape[0] if t.dim() == 1 else -1
+        if rows < 1 or (rows > 1 and t.stride(0) != 0) or not memo_usable(t):
+            return self.compute(t)
+        first, _, last = self.mlp
+        depends = (self.freqs, first.weight, first.bias, last.weight, last.bias)
+        key = (rows, int(t.item() if rows == 1 else t[0]))
+        row = self.memo.get(key, depends)
+        if row is None:
+            embedding = self.compute(t)
+            if not torch.equal(embedding, embedding[:1].expand_as(embedding)):
+                return embedding  # rows of one k that differ: never seen, but then nothing is kept
+            row = embedding[:1]
+            self.memo.put(key, depends, row)
+            return embedding
+        return row if rows == 1 else row.expand(rows, -1)
 
 
 class FiLM(nn.Module):

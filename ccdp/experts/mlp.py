@@ -110,12 +110,14 @@ class MLPDenoiser(nn.Module):
         batch = noisy_action.shape[0]
         h = noisy_action.reshape(batch, -1)
         offsets = [] if self.offset_from is None else [self.offset(h, conditions[self.offset_from])]
-        context = torch.cat([self.time_embedding(t), *conditions, *offsets], dim=-1)
-        if self.films is None:
-            h = torch.cat([h, context], dim=-1)
+        if self.films is None:  # one cat: [a^k, time embedding, conditions, offsets] (the same values as two)
+            # the submodules' own forwards, without a module call each (about 3 µs apiece at batch 1)
+            h = torch.cat([h, self.time_embedding.forward(t), *conditions, *offsets], dim=-1)
+            activation = self.activation.forward
             for layer in self.layers:
-                h = self.activation(layer(h))
+                h = activation(layer.forward(h))
         else:
+            context = torch.cat([self.time_embedding(t), *conditions, *offsets], dim=-1)
             for layer, film in zip(self.layers, self.films):
                 h = self.activation(film(layer(h), context))
         return self.out(h).reshape(noisy_action.shape)
