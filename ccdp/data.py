@@ -42,8 +42,11 @@ FORMAT_VERSION = 2  # 2: scenario streams per split, the `scenario` key
 
 def record_demos(task: str, episodes: int, seed: int = 0, *, history: int | None = None,
                  predict: int | None = None, execute: int | None = None, batch_size: int = 64,
-                 progress: bool = True) -> tuple[TensorDict, dict]:
-    """Roll the scripted demonstrator through the task's env; keep the decisions of successful episodes."""
+                 progress: bool = True, first_episode: int = 0) -> tuple[TensorDict, dict]:
+    """Roll the scripted demonstrator through the task's env; keep the decisions of successful episodes.
+
+    ``first_episode``: where in the ``demo`` scenario stream to start; ``meta["next_episode"]`` is where the
+    recording stopped (held-out demonstrations start there, ``ccdp.training_data.record_heldout``)."""
     cls = task_class(task)
     H = cls.default_history if history is None else history
     L = cls.default_predict if predict is None else predict
@@ -51,12 +54,12 @@ def record_demos(task: str, episodes: int, seed: int = 0, *, history: int | None
     rows: list[TensorDict] = []
     kept = dropped = 0
     bar = tqdm(total=episodes, desc=f"demos {task}", unit="ep", disable=None if progress else True)
-    first_episode = 0
+    cursor = first_episode
     while kept < episodes:
         B = min(batch_size, episodes - kept)
-        env = make_env(task, batch_size=B, seed=seed, split="demo", first_episode=first_episode,
+        env = make_env(task, batch_size=B, seed=seed, split="demo", first_episode=cursor,
                        history=H, predict=L, execute=p, **cls.demo_args)
-        first_episode += B
+        cursor += B
         demo = ScriptedDemonstrator(env)
         td = env.reset()
         scenario = TensorDict({k: torch.as_tensor(np.stack(v), dtype=torch.float32) for k, v in
@@ -100,6 +103,7 @@ def record_demos(task: str, episodes: int, seed: int = 0, *, history: int | None
     bar.close()
     data = torch.cat(rows)
     meta = {"format": FORMAT_VERSION, "task": task, "episodes": episodes, "seed": seed, "split": "demo",
+            "first_episode": first_episode, "next_episode": cursor,
             "horizon": {"history": H, "predict": L, "execute": p}, "rows": data.batch_size[0],
             "dropped_unsuccessful": dropped, "action_dim": cls.action_dim, "obs_dim": cls.obs_dim}
     return data, meta

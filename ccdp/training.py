@@ -1,34 +1,29 @@
 """Training every expert of a recipe: ε-prediction MSE, AdamW, cosine LR, EMA weights.
 
-Order of work (a run directory records each finished piece, so ``--resume``
-continues where an interrupted run stopped):
+:func:`train_run` works in stages:
 
-1. fit the normalizers on the demonstrations (actions, observations, key
-   features) — every expert shares the action normalizer, since the composed
-   ε̂ sums the experts' outputs in one action space;
-2. train every expert whose data are the demonstrations;
-3. for every expert with a ``recovery`` source: synthesize its dataset from
-   the trained prior and state experts (:mod:`ccdp.recovery`), then train it
-   (a shared network trained on ``[demos, recovery]`` is first trained on the
-   demos, then fine-tuned on both).
+1. **plan** (:mod:`ccdp.training_plan`): from the recipe (and, on ``--resume``, the run directory) which
+   networks are fitted, in which order, on which data sources, and what is kept — decided, and printed,
+   before anything is written;
+2. **data** (:mod:`ccdp.training_data`): the normalized demonstration rows, and for each fitting with a
+   ``recovery`` source its dataset synthesized from the experts trained so far (:mod:`ccdp.recovery`);
+3. **fit** (:func:`fit_expert`, this module);
+4. **save** through the run directory (:mod:`ccdp.run`): normalizers, every expert's checkpoint, the
+   recovery statistics and hole check, ``TRAINED`` last.
 
 Seeds: every network is initialized under its own seed, ``expert_seed(train.seed, NAME + "/init")``, and
 draws its batches from ``expert_seed(train.seed, NAME)``; ``train.seed`` defaults to the recipe's ``seed``.
 
-Resume: every checkpoint records what it was trained from (:func:`expert_record`). ``train_run(...,
-resume=True)`` keeps an expert whose record the recipe reproduces, retrains (and prints why) one whose
-record differs — and every expert trained on data it synthesized or on top of it (``residual``) — and
-continues an interrupted training from its in-progress checkpoint ``experts/NAME.partial.pt``, written
-atomically every ``save_every`` steps and on Ctrl-C. Everything is checked before the first write.
-
-The run directory (layout, checkpoints, what ``--resume`` keeps) is :mod:`ccdp.run`.
+Resume: every checkpoint records what it was trained from (:func:`ccdp.training_plan.expert_record`).
+``train_run(..., resume=True)`` keeps an expert whose record the recipe reproduces, retrains (and prints why)
+one whose record differs — and every expert trained on data it synthesized or on top of it (``residual``) —
+and continues an interrupted training from its in-progress checkpoint ``experts/NAME.PHASE.partial.pt``,
+written atomically every ``save_every`` steps and on Ctrl-C.
 """
 
 from __future__ import annotations
 
 import copy
-import csv
-import json
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -37,68 +32,29 @@ import torch
 from tensordict import TensorDict
 from tqdm.auto import tqdm
 
-from ccdp import keys
-from ccdp.diffusion import NoiseSchedule, build_sampler, build_schedule, without_corrector
+from ccdp import distributed, keys
+from ccdp.diffusion import NoiseSchedule, build_schedule
 from ccdp.errors import CheckpointError
 from ccdp.experts import Expert, Normalizer
-from ccdp.experts.checkpoint import (CHECKPOINT_FORMAT, atomic_save, safe_load, schedule_record, text_hash, versions,
-                                     write_json)
-from ccdp.recipe import Recipe, data_sources
-from ccdp.recovery import hole_ratio, synthesize
-from ccdp.regions import region_labels
-from ccdp.run import (RUN_FILES, Normalizers, build_networks, clear_run, demos_fingerprint, expert_path, expert_record,  # noqa: F401
-                      expert_seed, load_expert_weights, load_normalizers, normalized_feature, partial_path,
-                      plan_training, replace_whole, save_expert, save_normalizers, save_region_frequencies,
-                      stage_path, train_seed_of, typed_experts)
-from ccdp.tasks import task_info
+from ccdp.experts.checkpoint import CHECKPOINT_FORMAT, atomic_save, schedule_record, text_hash, versions
+from ccdp.interrupts import DeferredInterrupt
+from ccdp.recipe import Recipe
+from ccdp.run import (build_networks, drop_in_progress, expert_seed, load_expert_weights, mark_trained, partial_path,
+                      save_expert, save_hole_check, save_normalizers, save_recovery_stats, save_region_frequencies,
+                      stage_path, start_training, train_seed_of, typed_experts)
+from ccdp.training_data import StepData, TrainingData, record_heldout
+from ccdp.training_log import (LOG_EVERY, LOGS_DIR, NOISE_BUCKETS, VAL_EVERY, LossLog, NullLog, bucket_columns,
+                               make_logger)
+from ccdp.training_plan import FitStep, TrainingPlan, plan_training
 
-__all__ = ["CHECKPOINT_FORMAT", "atomic_save", "safe_load", "write_json", "train_run", "fit_expert", "build_networks",
-           "expert_seed", "typed_experts", "Normalizers", "load_expert_weights", "load_normalizers", "replace_whole"]
+# names that callers imported from here before the run directory had its own module (ccdp.run)
+from ccdp.experts.checkpoint import safe_load, write_json  # noqa: E402,F401
+from ccdp.run import Normalizers, load_normalizers, normalized_feature, replace_whole  # noqa: E402,F401
+from ccdp.training_data import demo_rows, merge_rows, source_weights  # noqa: E402,F401
+
+__all__ = ["train_run", "fit_expert", "LossLog", "SAVE_EVERY"]
 
 SAVE_EVERY = 500  # optimizer steps between two in-progress checkpoints
-
-
-# ------------------------------------------------------------------ the recipe
-def demo_rows(recipe: Recipe, demos: TensorDict, normalizers: Normalizers) -> TensorDict:
-    """Training rows from the demonstrations: normalized action + every condition they carry."""
-    rows = TensorDict({"action": normalizers.action.normalize(demos[keys.ACTION_CHUNK]),
-                       keys.OBSERVATION: demos[keys.OBSERVATION]}, batch_size=demos.batch_size)
-    if recipe.horizon.history:
-        rows[keys.HISTORY] = demos[keys.HISTORY]
-    if recipe.selector:
-        info = task_info(recipe.task)
-        low, high = info.action_bounds
-        rows[keys.REGION] = region_labels(demos, recipe.selector, info.num_modes, low, high)
-    return rows
-
-
-def merge_rows(sources: list[TensorDict], conditions: list[str],
-               widths: dict[str, int] | None = None) -> tuple[TensorDict, dict[str, torch.Tensor]]:
-    """Concatenate data sources; a condition a source lacks is zero-filled and marked absent (null).
-
-    ``widths`` gives the flat size of conditions that no source carries (e.g. a shared network's ``failure``
-    while it first learns from the demonstrations alone).
-    """
-    given = dict(widths or {})
-    widths = {c: next((r[keys.CONDITION_KEYS[c]].shape[-1] for r in sources if keys.CONDITION_KEYS[c] in r.keys()),
-                      given.get(c)) for c in conditions}
-    merged, present = [], {c: [] for c in conditions}
-    for rows in sources:
-        n = rows.batch_size[0]
-        out = TensorDict({"action": rows["action"]}, batch_size=[n])
-        for c in conditions:
-            key = keys.CONDITION_KEYS[c]
-            carried = key in rows.keys()
-            out[key] = rows[key] if carried else torch.zeros(n, widths[c])
-            present[c].append(torch.full((n,), carried, dtype=torch.bool))
-        merged.append(out)
-    return torch.cat(merged), {c: torch.cat(p) for c, p in present.items()}
-
-
-def source_weights(tables: list[TensorDict]) -> torch.Tensor:
-    """Row weights giving every data source the same share of each batch (300 demonstrations are not
-    drowned by 50 000 recovery pairs)."""
-    return torch.cat([torch.full((t.batch_size[0],), 1.0 / t.batch_size[0]) for t in tables])
 
 
 # ------------------------------------------------------------------ the loop
@@ -106,7 +62,8 @@ def fit_expert(expert: Expert, rows: TensorDict, present: dict[str, torch.Tensor
                schedule: NoiseSchedule, *, seed: int, desc: str, log: "LossLog", progress: bool = True,
                row_weights: torch.Tensor | None = None, action_normalizer: Normalizer | None = None,
                resume_from: dict | None = None, save_state: Callable[[dict], None] | None = None,
-               save_every: int = SAVE_EVERY) -> Expert:
+               save_every: int = SAVE_EVERY, phase: str = "demos", validation: StepData | None = None,
+               device: torch.device | str | None = None) -> Expert:
     """Train ``expert`` on ``rows`` (ε-prediction MSE) and load its EMA weights; returns it.
 
     Null conditions of a nullable expert: a condition that every row carries is dropped with probability
@@ -120,6 +77,15 @@ def fit_expert(expert: Expert, rows: TensorDict, present: dict[str, torch.Tensor
     ``offset_from`` maps z into its space). ``save_state(train_state)`` is called every ``save_every``
     steps, on Ctrl-C (then the KeyboardInterrupt goes on) and at the end; ``resume_from`` (such a
     ``train_state``) continues that training exactly where it stopped: the result equals an uninterrupted run.
+
+    ``log`` gets a row every ``LOG_EVERY`` steps under (``desc``, ``phase``) (:mod:`ccdp.training_log`);
+    ``validation``: held-out rows whose loss under the EMA weights is logged every ``VAL_EVERY`` steps, with
+    draws of their own (the training's random stream is untouched).
+
+    ``device``: where the fitting runs (the expert comes back on the device it came on; every random draw is
+    made on the CPU, so a seed gives the same batches on every device). Under ``torchrun`` (DDP,
+    :mod:`ccdp.distributed`) each process takes its share of every batch and DDP all-reduces the gradients;
+    the batches, and so the trained weights, are those of one process up to floating-point summation order.
     """
     g = torch.Generator().manual_seed(seed)
     conditions = list(expert.conditions)
@@ -136,8 +102,16 @@ def fit_expert(expert: Expert, rows: TensorDict, present: dict[str, torch.Tensor
         missing = ", ".join(sorted(absent))
         raise CheckpointError(f"{desc}: some training rows lack the condition(s) {missing}; "
                               "give the expert condition_dropout > 0 so it can learn the null condition")
+    home = next((p.device for p in expert.parameters()), torch.device("cpu"))
+    device = torch.device(device) if device is not None else home
+    expert.to(device)
+    if device != schedule.betas.device:
+        schedule = copy.deepcopy(schedule).to(device)
+    rows, present = rows.to(device), {c: p.to(device) for c, p in present.items()}
     M = rows.batch_size[0]
     batch = min(int(train["batch_size"]), M)
+    part, share = distributed.shard(batch)
+    model = distributed.wrap(_Denoiser(expert), device)
     steps = int(train.get("steps") or 0) or max(1, int(train["epochs"]) * math.ceil(M / batch))
     params = [p for p in expert.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=float(train["lr"]), weight_decay=float(train["weight_decay"]))
@@ -158,15 +132,19 @@ def fit_expert(expert: Expert, rows: TensorDict, present: dict[str, torch.Tensor
         g.set_state(resume_from["generator"])
         order, cursor, start = resume_from["order"].clone(), int(resume_from["cursor"]), int(resume_from["step"])
 
-    def train_state(step: int) -> dict:
-        return {"step": step, "steps": steps, "weights": expert.state_dict(), "ema": ema.state_dict(),
-                "optimizer": opt.state_dict(), "lr_schedule": lr_sched.state_dict(), "generator": g.get_state(),
-                "order": order.clone(), "cursor": cursor}
+    def train_state(step: int) -> dict:  # on the CPU: a checkpoint's format does not depend on the device
+        return _to_cpu({"step": step, "steps": steps, "weights": expert.state_dict(), "ema": ema.state_dict(),
+                        "optimizer": opt.state_dict(), "lr_schedule": lr_sched.state_dict(),
+                        "generator": g.get_state(), "order": order.clone(), "cursor": cursor})
 
-    bar = tqdm(range(start, steps), desc=desc, unit="step", disable=None if progress else True, leave=False,
-               initial=start, total=steps)
+    main = distributed.is_main()
+    held_out = ValidationLoss(validation, schedule, seed=seed, device=device) if validation and main else None
+    log.begin(desc, phase)
+    bar = tqdm(range(start, steps), desc=desc, unit="step", disable=None if progress and main else True,
+               leave=False, initial=start, total=steps)
     expert.train()
     done = start
+    interrupt = DeferredInterrupt()  # Ctrl-C lands between two steps: the state saved on it resumes exactly
     try:
         for step in bar:
             if row_weights is not None:
@@ -178,17 +156,18 @@ def fit_expert(expert: Expert, rows: TensorDict, present: dict[str, torch.Tensor
                 cursor += batch
             a0 = rows["action"][idx]
             t = torch.randint(0, T, (batch,), generator=g)
-            noise = torch.randn(a0.shape, generator=g)
-            a_t = schedule.add_noise(a0, noise, t)
+            noise = torch.randn(a0.shape, generator=g).to(device)
+            a_t = schedule.add_noise(a0, noise, t.to(device))
             conds = {c: rows[keys.CONDITION_KEYS[c]][idx] for c in conditions}
             null = None
             if expert.nullable:
-                null = {c: ~present[c][idx] if c in absent else torch.rand(batch, generator=g) < dropout
+                null = {c: ~present[c][idx] if c in absent else (torch.rand(batch, generator=g) < dropout).to(device)
                         for c in conditions}
-            loss = torch.nn.functional.mse_loss(expert.predict(a_t, t, conds, null_mask=null), noise)
+            mine = _rows(part, a_t, t.to(device), conds, null)  # this process's share of the batch
+            loss = torch.nn.functional.mse_loss(model(*mine), noise[part])
             opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(params, 1.0)
+            (loss if share == 1.0 else loss * share).backward()  # DDP averages: the batch mean's gradient
+            grad_norm = torch.nn.utils.clip_grad_norm_(params, 1.0)
             opt.step()
             lr_sched.step()
             with torch.no_grad():
@@ -198,169 +177,220 @@ def fit_expert(expert: Expert, rows: TensorDict, present: dict[str, torch.Tensor
                 for be, b in zip(ema.buffers(), expert.buffers()):
                     be.copy_(b)
             done = step + 1
-            if step % 25 == 0 or step == steps - 1:
-                log.write(desc, step, loss.item(), lr_sched.get_last_lr()[0])
-                bar.set_postfix(loss=f"{loss.item():.4f}")
+            last = step == steps - 1
+            if step % LOG_EVERY == 0 or last:
+                batch_loss = distributed.batch_mean(loss, share).item()
+                val = held_out(ema) if held_out is not None and (step % VAL_EVERY == 0 or last) else {}
+                log.attach(grad_norm=float(grad_norm), **val)
+                log.write(desc, step, batch_loss, lr_sched.get_last_lr()[0])
+                bar.set_postfix(loss=f"{batch_loss:.4f}")
             if save_state is not None and save_every and done % save_every == 0 and done < steps:
                 save_state(train_state(done))
+            interrupt.check()
     except KeyboardInterrupt:
         if save_state is not None:
             save_state(train_state(done))
         raise
     finally:
+        interrupt.restore()
         bar.close()
     final = train_state(done)
     expert.load_state_dict(ema.state_dict())
     expert.eval()
+    expert.to(home)
     expert.train_state = final  # kept for the checkpoint (not a module attribute that state_dict sees)
     return expert
 
 
-class LossLog:
-    """Appends (expert, step, loss, lr) rows to RUN/train_log.csv."""
+class _Denoiser(torch.nn.Module):
+    """``expert.predict`` as a module's forward, the call DDP wraps (its hooks all-reduce the gradients)."""
 
-    def __init__(self, path: Path):
-        self.path = path
-        new = not path.exists()
-        self.file = path.open("a", newline="")
-        self.writer = csv.writer(self.file)
-        if new:
-            self.writer.writerow(["expert", "step", "loss", "lr"])
+    def __init__(self, expert: Expert):
+        super().__init__()
+        self.expert = expert
 
-    def write(self, expert: str, step: int, loss: float, lr: float) -> None:
-        self.writer.writerow([expert, step, f"{loss:.6f}", f"{lr:.3e}"])
-        self.file.flush()
+    def forward(self, a_t, t, conditions, null_mask):
+        return self.expert.predict(a_t, t, conditions, null_mask=null_mask)
 
-    def close(self) -> None:
-        self.file.close()
+
+def _rows(part: slice, a_t: torch.Tensor, t: torch.Tensor, conds: dict, null: dict | None) -> tuple:
+    """The rows ``part`` of a batch's noisy actions, timesteps, conditions and null masks."""
+    return (a_t[part], t[part], {c: v[part] for c, v in conds.items()},
+            None if null is None else {c: m[part] for c, m in null.items()})
+
+
+def _to_cpu(state):
+    """A nested state (dicts, lists, tensors) with every tensor on the CPU."""
+    if isinstance(state, torch.Tensor):
+        return state.cpu()
+    if isinstance(state, dict):
+        return {k: _to_cpu(v) for k, v in state.items()}
+    if isinstance(state, (list, tuple)):
+        return type(state)(_to_cpu(v) for v in state)
+    return state
+
+
+class ValidationLoss:
+    """ε-MSE on held-out rows, overall and per noise-level bucket, under fixed draws (common random numbers:
+    every evaluation of a fitting sees the same noise and timesteps, so its curve moves with the weights only).
+
+    Each of the first ``max_rows`` rows is noised once in each of ``NOISE_BUCKETS`` equal ranges of t."""
+
+    def __init__(self, data: StepData, schedule: NoiseSchedule, *, seed: int, max_rows: int = 256,
+                 buckets: int = NOISE_BUCKETS, device: torch.device | None = None):
+        g = torch.Generator().manual_seed(expert_seed(seed, "validation"))
+        n = min(data.rows.batch_size[0], max_rows)
+        T = schedule.num_steps
+        self.buckets = min(buckets, T)
+        edges = torch.linspace(0, T, self.buckets + 1).floor().long()
+        low, width = edges[:-1], (edges[1:] - edges[:-1]).clamp(min=1)
+        t = low + (torch.rand(n, self.buckets, generator=g) * width).long()  # [n, K]: row i, once per bucket
+        a0 = data.rows["action"][:n].repeat_interleave(self.buckets, 0)
+        noise = torch.randn(a0.shape, generator=g)
+        at = schedule.betas.device
+        a_t = schedule.add_noise(a0.to(at), noise.to(at), t.reshape(-1).to(at))
+        self.t, self.noise, self.a_t = t.reshape(-1).to(device), noise.to(device), a_t.to(device)
+        self.conditions = {c: data.rows[keys.CONDITION_KEYS[c]][:n].repeat_interleave(self.buckets, 0).to(device)
+                           for c in data.present}
+        self.null = {c: (~p[:n]).repeat_interleave(self.buckets, 0).to(device) for c, p in data.present.items()}
+
+    @torch.no_grad()
+    def __call__(self, model: Expert) -> dict[str, float]:
+        was_training = model.training
+        model.eval()
+        try:
+            eps = model.predict(self.a_t, self.t, self.conditions, null_mask=self.null if model.nullable else None)
+        finally:
+            model.train(was_training)
+        per_row = (eps - self.noise).pow(2).flatten(1).mean(1).reshape(-1, self.buckets)  # [n, K]
+        out = {"val_loss": per_row.mean().item()}
+        out.update({column: v.item() for column, v in zip(bucket_columns(self.buckets), per_row.mean(0))})
+        return out
 
 
 # ------------------------------------------------------------------ a whole run
 def train_run(recipe: Recipe, run: str | Path, demos: TensorDict, *, resume: bool = False,
-              progress: bool = True, save_every: int = SAVE_EVERY) -> dict[str, Expert]:
+              progress: bool = True, save_every: int = SAVE_EVERY, demos_meta: dict | None = None,
+              logger: str | None = "csv", device: torch.device | str | None = None) -> dict[str, Expert]:
     """Train every expert of ``recipe`` on ``demos`` into the run directory ``run``; returns the experts.
 
     Without ``resume`` the run's own files (not ``RUN/demos``) are removed first. With it, what is kept and
-    what is retrained is decided (and printed) before anything is written."""
+    what is retrained is decided (and printed) before anything is written.
+
+    ``demos_meta`` (the dataset's ``meta.json``): where its ``demo`` scenario stream stopped, so that the
+    episodes after it are recorded as held-out demonstrations for a validation loss (none without it).
+    ``logger``: the TorchRL logger beside RUN/train_log.csv — ``csv`` (RUN/logs/), ``tensorboard``,
+    ``wandb`` or ``none`` (:mod:`ccdp.training_log`). ``device``: where the networks are fitted (the
+    returned experts, and the checkpoints, are on the CPU). Under ``torchrun`` every process trains
+    (:mod:`ccdp.distributed`) and only rank 0 writes ``run``."""
     run = Path(run)
+    make_logger(logger, run / LOGS_DIR, check_only=True)  # an unavailable logger is refused before any work
     experts = build_networks(recipe)
-    plan = plan_training(recipe, run, demos, resume, experts)
-    for note in plan["notes"]:
+    plan = plan_training(recipe, run, demos, resume, experts)  # 1. plan
+    distributed.barrier()  # every process has read the run before rank 0 writes it
+    out = _RunWriter(run, recipe, plan, experts, logger, enabled=distributed.is_main())
+    for note in plan.notes if out.enabled else ():
         print(f"resume: {note}", flush=True)
-    run.mkdir(parents=True, exist_ok=True)
-    (run / "TRAINED").unlink(missing_ok=True)
-    if not resume:
-        clear_run(run)
-    own_recipe = recipe.source is not None and Path(recipe.source).resolve() == (run / "recipe.yaml").resolve()
-    recipe.save(run / "recipe.yaml")
-    if recipe.source is not None and not (own_recipe and (run / "source.txt").exists()):
-        (run / "source.txt").write_text(str(recipe.source) + "\n")  # where the recipe came from, for the results
-    normalizers, records, keep, partials = plan["normalizers"], plan["records"], plan["keep"], plan["partials"]
-    for name in (n for n, kept in keep.items() if kept):  # a finished expert needs no in-progress state
-        for stale in (partial_path(run, name, "demos"), partial_path(run, name, "recovery"), stage_path(run, name)):
-            stale.unlink(missing_ok=True)
-    save_normalizers(run, normalizers, plan["demos"])
+    out.start(resume)
+    heldout = record_heldout(demos_meta)
+    if heldout is None and demos_meta is not None and out.enabled:
+        print("no validation loss: the demonstrations' meta.json does not say where their scenario stream "
+              "stopped (recorded before ccdp kept next_episode); record them again for one", flush=True)
     torch.manual_seed(train_seed_of(recipe))
     schedule = build_schedule(recipe.diffusion)
-    stored_schedule = schedule_record(recipe.diffusion, schedule.betas)
-    recipe_hash = text_hash(recipe.to_yaml())
-    specs = typed_experts(recipe)
-    base_rows = demo_rows(recipe, demos, normalizers)
+    data = TrainingData(recipe, demos, plan.normalizers, schedule, progress=progress and out.enabled,  # 2. data
+                        heldout=heldout)
     if recipe.selector:  # DP*: the demonstrated share of every region, for `mode: frequency`
-        save_region_frequencies(run, base_rows[keys.REGION])
-    log = LossLog(run / "train_log.csv")
-    train_seed = train_seed_of(recipe)
-
-    def save(name: str, path: Path | None = None) -> None:
-        save_expert(run, name, experts[name], specs[name], record=records[name], schedule=stored_schedule,
-                    recipe_hash=recipe_hash, path=path)
-
-    def fit(name: str, phase: str, rows, present, seed: int, **kw) -> None:
-        ppath = partial_path(run, name, phase)
-
-        def save_state(state: dict) -> None:
-            atomic_save({"format": CHECKPOINT_FORMAT, "name": name, "record": records[name], "train_state": state,
-                         "diffusion": stored_schedule, "versions": versions(), "recipe_hash": recipe_hash}, ppath)
-
-        fit_expert(experts[name], rows, present, recipe.train_for(name), schedule, seed=seed, desc=name, log=log,
-                   progress=progress, action_normalizer=normalizers.action, resume_from=partials.get((name, phase)),
-                   save_state=save_state, save_every=save_every, **kw)
-
+        out.region_frequencies(data.demo_rows[keys.REGION])
+    for name in plan.kept():
+        load_expert_weights(run, name, experts[name], recipe.diffusion)
+    for name in plan.load_stage:
+        load_expert_weights(run, name, experts[name], recipe.diffusion, path=stage_path(run, name))
     try:
-        # phase 1: the experts that learn from the demonstrations (alone or first)
-        for name, spec in specs.items():
-            if keep[name]:
-                load_expert_weights(run, name, experts[name], recipe.diffusion)
-                continue
-            sources = data_sources(spec)
-            if not any(s["source"] == "demos" for s in sources):
-                continue
-            single = all(s["source"] == "demos" for s in sources)
-            if not single and partials.get((name, "stage")):
-                load_expert_weights(run, name, experts[name], recipe.diffusion, path=stage_path(run, name))
-                continue
-            rows, present = merge_rows([base_rows], list(experts[name].conditions), experts[name].condition_dims)
-            fit(name, "demos", rows, present, expert_seed(train_seed, name))
-            save(name, None if single else stage_path(run, name))
-            partial_path(run, name, "demos").unlink(missing_ok=True)
-        # phase 2: synthesize recovery data, then train (or fine-tune) on every source
-        for name, spec in specs.items():
-            sources = data_sources(spec)
-            if all(s["source"] == "demos" for s in sources) or keep[name]:
-                continue
-            tables, recovery_rows = [], None
-            for i, source in enumerate(sources):
-                if source["source"] == "demos":
-                    tables.append(base_rows)
-                    continue
-                rows, stats = synthesize_for(recipe, experts, source, demos, normalizers, schedule,
-                                             seed=expert_seed(train_seed, f"{name}/recovery{i}"), progress=progress)
-                tables.append(rows)
-                recovery_rows = rows
-                write_json({"sources": [stats]}, run / "recovery" / f"{name}.json")
-            rows, present = merge_rows(tables, list(experts[name].conditions), experts[name].condition_dims)
-            fit(name, "recovery", rows, present, expert_seed(train_seed, name + "/recovery"),
-                row_weights=source_weights(tables) if len(tables) > 1 else None)
-            save(name)
-            partial_path(run, name, "recovery").unlink(missing_ok=True)
-            stage_path(run, name).unlink(missing_ok=True)
-            check_holes(recipe, run, name, experts, recovery_rows, demos, normalizers, schedule,
-                        seed=expert_seed(train_seed, name + "/check"))
+        for step in plan.steps:
+            step_data = data.for_step(step, experts)
+            out.recovery_stats(step, step_data.recovery_stats)
+            fit_expert(experts[step.name], step_data.rows, step_data.present, recipe.train_for(step.name),  # 3. fit
+                       schedule, seed=step.seed, desc=step.name, log=out.log, progress=progress,
+                       row_weights=step_data.row_weights, action_normalizer=plan.normalizers.action,
+                       resume_from=plan.partials.get((step.name, step.phase)),
+                       save_state=out.partial_saver(step), save_every=save_every, phase=step.phase,
+                       validation=data.validation_for(step, experts), device=device)
+            out.finished(step)  # 4. save
+            if step.synthesizes and out.enabled:
+                check = data.hole_check(step.name, experts, step_data.recovery_rows,
+                                        seed=expert_seed(train_seed_of(recipe), step.name + "/check"))
+                save_hole_check(run, step.name, check)
     except KeyboardInterrupt:
-        print(f"interrupted: the finished experts and an in-progress checkpoint are in {run / 'experts'}; "
-              "continue with --resume", flush=True)
+        if out.enabled:
+            print(f"interrupted: the finished experts and an in-progress checkpoint are in {run / 'experts'}; "
+                  "continue with --resume", flush=True)
         raise
     finally:
-        log.close()
-    (run / "TRAINED").write_text("ok\n")
+        out.log.close()
+    out.trained()
+    distributed.barrier()  # the run is complete when any process returns
     return experts
 
 
-def synthesize_for(recipe: Recipe, experts: dict[str, Expert], source: dict, demos: TensorDict,
-                   normalizers: Normalizers, schedule: NoiseSchedule, *, seed: int, progress: bool):
-    sampler = build_sampler(without_corrector(source.get("sampler") or recipe.sampler), schedule)
-    feature = recipe.failures["feature"]
-    if progress:
-        print(f"synthesizing recovery data ({source['states']} states x {source['actions_per_state']} actions)")
-    return synthesize(experts, source, demos, feature=feature, action_normalizer=normalizers.action,
-                      observation_normalizer=normalizers.observation, sampler=sampler,
-                      action_shape=recipe.action_shape, generator=torch.Generator().manual_seed(seed),
-                      task=recipe.task)
+class _RunWriter:
+    """What a training writes into the run, through :mod:`ccdp.run` — on rank 0 only (``enabled``): the other
+    processes of a DDP training write nothing. Every checkpoint carries the network's record, the noise
+    schedule, the versions and the recipe's hash."""
 
+    def __init__(self, run: Path, recipe: Recipe, plan: TrainingPlan, experts: dict[str, Expert],
+                 logger: str | None, *, enabled: bool):
+        self.run, self.recipe, self.plan, self.experts, self.logger = run, recipe, plan, experts, logger
+        self.enabled = enabled
+        self.specs = typed_experts(recipe)
+        self.schedule = schedule_record(recipe.diffusion, build_schedule(recipe.diffusion).betas)
+        self.recipe_hash = text_hash(recipe.to_yaml())
+        self.log = NullLog()
 
-def check_holes(recipe: Recipe, run: Path, name: str, experts: dict[str, Expert], rows: TensorDict,
-                demos: TensorDict, normalizers: Normalizers, schedule: NoiseSchedule, *, seed: int,
-                samples: int = 256) -> None:
-    """Record how much the recovery expert avoids its conditioning failure (1 = no hole learned)."""
-    source = next(s for s in data_sources(recipe.experts[name]) if s["source"] == "recovery")
-    g = torch.Generator().manual_seed(seed)
-    pick = torch.randint(rows.batch_size[0], (min(samples, rows.batch_size[0]),), generator=g)
-    check = hole_ratio(experts[name], experts[source["prior"]], rows[keys.FAILURE_CONDITION][pick],
-                       feature=recipe.failures["feature"], demos=demos, delta_z=float(source["delta_z"]),
-                       action_normalizer=normalizers.action, sampler=build_sampler(without_corrector(recipe.sampler), schedule),
-                       action_shape=recipe.action_shape, generator=g, observations=rows[keys.OBSERVATION][pick],
-                       task=recipe.task)
-    path = run / "recovery" / f"{name}.json"
-    record = json.loads(path.read_text()) if path.exists() else {}
-    record["check"] = check
-    write_json(record, path)
+    def start(self, resume: bool) -> None:
+        if not self.enabled:
+            return
+        start_training(self.run, self.recipe, resume=resume)
+        for name in self.plan.kept():  # a finished expert needs no in-progress state
+            drop_in_progress(self.run, name)
+        save_normalizers(self.run, self.plan.normalizers, self.plan.demos_crc)
+        self.log = LossLog(self.run / "train_log.csv", make_logger(self.logger, self.run / LOGS_DIR))
+
+    def region_frequencies(self, regions: torch.Tensor) -> None:
+        if self.enabled:
+            save_region_frequencies(self.run, regions)
+
+    def recovery_stats(self, step: FitStep, stats: list[dict]) -> None:
+        if not (self.enabled and step.synthesizes):
+            return
+        save_recovery_stats(self.run, step.name, stats)
+        for i, record in enumerate(stats):
+            self.log.scalars(f"{step.name}/recovery_data{i}", record)
+
+    def partial_saver(self, step: FitStep) -> Callable[[dict], None] | None:
+        if not self.enabled:
+            return None
+        path = partial_path(self.run, step.name, step.phase)
+
+        def save_state(state: dict) -> None:
+            atomic_save({"format": CHECKPOINT_FORMAT, "name": step.name, "record": self.plan.records[step.name],
+                         "train_state": state, "diffusion": self.schedule, "versions": versions(),
+                         "recipe_hash": self.recipe_hash}, path)
+        return save_state
+
+    def finished(self, step: FitStep) -> None:
+        """The network after ``step``: its checkpoint (or first stage); its in-progress state is dropped."""
+        if not self.enabled:
+            return
+        name = step.name
+        save_expert(self.run, name, self.experts[name], self.specs[name], record=self.plan.records[name],
+                    schedule=self.schedule, recipe_hash=self.recipe_hash,
+                    path=None if step.final else stage_path(self.run, name))
+        if step.final:
+            drop_in_progress(self.run, name)
+        else:
+            partial_path(self.run, name, step.phase).unlink(missing_ok=True)
+
+    def trained(self) -> None:
+        if self.enabled:
+            mark_trained(self.run)
