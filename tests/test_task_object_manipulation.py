@@ -103,7 +103,7 @@ def test_the_grip_limit_is_the_reason(grid):
 
 
 def test_a_stronger_grip_would_lift_the_medium_cube_with_one_arm(monkeypatch):
-    monkeypatch.setattr(om, "GRIP_LIMIT", 14.0)
+    monkeypatch.setattr(om.scene, "GRIP_LIMIT", 14.0)  # the physics reads it there
     env = om.ObjectManipulation(batch_size=1, seed=0)
     td = env.reset()
     force_masses(env, [MEDIUM])
@@ -252,8 +252,11 @@ def test_failures_reset_the_cube_count_attempts_and_truncate_at_the_budget():
             obs = td[keys.OBSERVATION].numpy()
             np.testing.assert_allclose(obs[:, :9], np.tile(rest, (2, 1)), atol=1e-6)
             np.testing.assert_array_equal(obs[:, 9:], 0.0)
+            # and the next attempt's history restarts at rest, as an episode's does
+            history = td[keys.HISTORY].numpy()[:, : 2 * 8].reshape(2, 2, 8)
+            np.testing.assert_allclose(history, np.tile(env.rest_action(0), (2, 2, 1)), atol=1e-6)
     assert env.verdicts == ["not_lifted", "not_lifted"]
-    # the history holds the attempt's last H = 2 waypoints and the states they reached
+    # after the budget's last attempt the history holds its last H = 2 waypoints and the states they reached
     history = td[keys.HISTORY].numpy().reshape(2, -1)
     np.testing.assert_allclose(history[:, : 2 * 8].reshape(2, 2, 8), plans[:, -2:], atol=1e-6)
 
@@ -319,3 +322,72 @@ def test_dp_success_matches_the_calibration():
     classes = np.array([s["mass_class"] for s in env.scenarios])
     expected = float(np.mean((1 - (1 - per_attempt[classes]) ** env.max_attempts)))
     assert abs(solved.mean() - expected) < 4 * np.sqrt(expected * (1 - expected) / B), (solved.mean(), expected)
+
+
+def test_a_stray_closed_waypoint_does_not_make_a_pick():
+    """A hand grips when it closes at two waypoints or more: one stray grip keeps a push a push (and it still pushes)."""
+    env = om.ObjectManipulation(batch_size=2, seed=14, execute=8)
+    td = env.reset()
+    force_masses(env, [HEAVY, HEAVY])
+    push = env.plan(0, om.PUSH)
+    stray = push.copy()
+    stray[0, 7] = 1.0  # the resting left hand closes once, far from the cube
+    stray[7, 3] = 1.0  # the right hand closes as it backs off
+    assert om.classify_primitive(stray) == om.PUSH
+    assert om.classify_primitive(np.stack([push, stray])).tolist() == [om.PUSH, om.PUSH]
+    end = step(env, td, np.stack([push, stray]))
+    assert flag(end, keys.SUCCESS).all() and end[keys.PRIMITIVE].argmax(-1).tolist() == [om.PUSH, om.PUSH]
+    twice = push.copy()
+    twice[6:, 3] = 1.0  # closing at two waypoints is a grip
+    assert om.classify_primitive(twice) == om.ONE_ARM
+
+
+def test_pressing_the_cube_down_does_not_load_the_grip():
+    """A top grasp aimed 1.5 cm into the cube presses it onto the table (the servo pushes ~15 N): the palm's contact
+    carries that push, not the weld, so the grip holds on the light cube (and the medium one still slips)."""
+    env = om.ObjectManipulation(batch_size=2, seed=15, execute=8)
+    td = env.reset()
+    force_masses(env, [LIGHT, MEDIUM])
+    plans = np.stack([env.plan(i, om.ONE_ARM) for i in range(2)])
+    plans[:, 1:3, 2] -= 0.015  # the grasp pose and the close, below the cube's top face
+    end = step(env, td, plans)
+    np.testing.assert_array_equal(flag(end, keys.SUCCESS), [True, False])  # the light cube lifts, the medium still slips
+    assert env.verdicts == ["placed", "not_lifted"]
+    assert env.reports[0].peak_load < 0.8 * om.GRIP_LIMIT
+
+
+def test_one_chunk_of_eight_is_one_attempt():
+    """With p = L = 8 (the recipes) the demonstrator's chunk is the whole attempt: success at the first env step."""
+    env = om.ObjectManipulation(batch_size=6, seed=16, split="demo", execute=8)
+    start = env.reset()
+    rollout = env.rollout(1, ScriptedDemonstrator(env), tensordict=start, auto_reset=False)
+    assert rollout["next", keys.SUCCESS].all() and (rollout["next", keys.ATTEMPT] == 1).all()
+    assert env.action_spec.shape[-2:] == (8, 8)
+
+
+def test_a_holding_palm_does_not_collide_and_a_released_one_does():
+    env = om.ObjectManipulation(batch_size=1, seed=17)
+    env.reset()
+    force_masses(env, [LIGHT])
+    palm = env.layout.palms[0]
+    plan = env.plan(0, om.ONE_ARM)
+    env.execute(0, plan[:4])  # pre-grasp, grasp pose, close, lift
+    assert env.held(0)[0] and env.models[0].geom_contype[palm] == 0 and env.models[0].geom_conaffinity[palm] == 0
+    env.execute(0, plan[4:])  # carry, over the goal, lower, release
+    assert not env.held(0).any() and env.models[0].geom_contype[palm] == om.scene.PALM_CONTYPE
+    assert env.resting_on_goal(0)
+
+
+def test_the_grasp_tolerates_the_position_noise_of_a_learned_policy():
+    """Plans with N(0, (5 mm)²) on every position coordinate of every waypoint still move the cheapest mass each
+    primitive moves (the guarded grasp; ``benchmarks/object_manipulation_diagnosis.py`` measures larger noise)."""
+    n = 12
+    prims = np.repeat(np.arange(N), n)
+    env = om.ObjectManipulation(batch_size=N * n, seed=18, execute=8)
+    td = env.reset()
+    force_masses(env, prims)  # one arm: light, two arms: medium, push: heavy
+    plans = np.stack([env.plan(i, a) for i, a in enumerate(prims)])
+    rng = np.random.default_rng(0)
+    plans[..., om.POSITION_COLUMNS] += rng.normal(0.0, 0.005, plans[..., om.POSITION_COLUMNS].shape)
+    success = flag(step(env, td, plans), keys.SUCCESS).reshape(N, n)
+    assert (success.mean(1) >= 0.9).all(), success.mean(1)

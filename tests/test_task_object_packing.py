@@ -70,8 +70,8 @@ def test_a_placement_into_a_free_basket_drops_and_stacks():
             assert 40 < placement.settle_steps < op.MAX_SETTLE_STEPS  # it fell and came to rest (island asleep)
             outcome = env.outcome(i)
             assert outcome.subgoal_reached and outcome.attempt_over and not outcome.success and not outcome.failure
-            np.testing.assert_allclose(outcome.final_state, placement.final)
-            np.testing.assert_allclose(td[keys.FINAL_STATE][i].numpy(), placement.final, atol=1e-6)
+            np.testing.assert_allclose(outcome.final_state, placement.final[:2])  # z = where it came to rest (x, y)
+            np.testing.assert_allclose(td[keys.FINAL_STATE][i].numpy(), placement.final[:2], atol=1e-6)
             assert env.current[i] == layer + 1
             nxt = env.scenarios[i]["spots"][layer + 1]  # the next cube, held at its spot
             held = np.tile(np.r_[nxt, op.OBJECT_HALF], 2)
@@ -97,7 +97,7 @@ def test_a_fifth_cube_has_no_room_below_the_rim_and_goes_back():
     np.testing.assert_allclose(placement.final, np.r_[op.BASKETS[0], op.FLOOR_Z + 9 * op.OBJECT_HALF], atol=3e-3)
     assert placement.final[2] > op.RIM_Z
     assert flag(nxt, keys.FAILURE).all() and not flag(nxt, keys.SUCCESS).any() and not flag(nxt, "done").any()
-    np.testing.assert_allclose(nxt[keys.FINAL_STATE][0].numpy(), placement.final, atol=1e-6)
+    np.testing.assert_allclose(nxt[keys.FINAL_STATE][0].numpy(), op.BASKETS[0], atol=3e-3)  # the full basket's (x, y)
     outcome = env.outcome(0)
     assert outcome.failure and outcome.implicit_ok is None and not outcome.subgoal_reached
     # the same cube is back at its spot: the robot sees exactly what it saw before the attempt
@@ -121,8 +121,8 @@ def test_placements_off_every_basket_fail():
     env = op.ObjectPacking(batch_size=4, seed=2)
     td = env.reset()
     targets = [
-        (0.20, 0.05),  # the bare table
-        (0.75, 0.65),  # far corner of the table
+        (0.20, 0.25),  # the bare table, between the waiting area and the baskets
+        (0.85, 0.20),  # the table's far side
         (op.BASKETS[1, 0] + op.INTERIOR_HALF + 0.012, op.BASKETS[1, 1]),  # onto a wall: it topples off
         (op.BASKETS[2, 0], op.BASKETS[2, 1] - 0.12),  # beside a basket
     ]
@@ -161,7 +161,7 @@ def test_implicit_objective_on_hand_made_cases():
     np.testing.assert_array_equal(flag(nxt, keys.IMPLICIT_OK), expected)
     assert flag(nxt, keys.IMPLICIT_COUNTS).all() and flag(nxt, keys.SUBGOAL_REACHED).all()
     # into the full basket (scene 2) and off every basket (scene 0): failures, which do not count
-    targets = [(0.2, 0.05), op.BASKETS[1], op.BASKETS[0], op.BASKETS[2]]
+    targets = [(0.2, 0.25), op.BASKETS[1], op.BASKETS[0], op.BASKETS[2]]
     nxt = step(env, nxt, [chunk_to(env, i, xy) for i, xy in enumerate(targets)])
     for i in (0, 2):
         assert env.outcome(i).failure and env.outcome(i).implicit_ok is None
@@ -236,7 +236,7 @@ def test_truncates_at_the_budget():
     env = op.ObjectPacking(batch_size=1, seed=6, max_attempts=3)
     td = env.reset()
     for attempt in range(1, 4):
-        td = step(env, td, [chunk_to(env, 0, (0.2, 0.05))])
+        td = step(env, td, [chunk_to(env, 0, (0.2, 0.25))])
         assert flag(td, keys.FAILURE).all()
         np.testing.assert_array_equal(flag(td, "truncated"), attempt == 3)
         np.testing.assert_array_equal(flag(td, "done"), attempt == 3)
@@ -248,7 +248,7 @@ def test_specs(batch):
     check_env_specs(env, seed=0)
     assert env.action_spec.shape[-2:] == (8, 3)
     assert env.observation_spec[keys.OBSERVATION].shape[-1] == 6
-    assert env.observation_spec[keys.FINAL_STATE].shape[-1] == 3
+    assert env.observation_spec[keys.FINAL_STATE].shape[-1] == 2
     assert keys.HISTORY not in env.observation_spec.keys()
 
 
@@ -313,9 +313,38 @@ def test_never_retrying_a_failed_basket_always_packs_within_the_budget():
         td = step(env, td, chunks)
         for i in np.flatnonzero(flag(td, keys.FAILURE)):
             final = td[keys.FINAL_STATE][i].numpy()
-            assert final[2] > op.RIM_Z and op.over_shaft(final).sum() == 1  # the key feature names the full basket
+            assert env.last[i].final[2] > op.RIM_Z and op.over_shaft(final).sum() == 1  # z names the full basket
             failed[i].add(int(np.flatnonzero(op.over_shaft(final))[0]))
         if flag(td, "done").all():
             break
     assert flag(td, keys.SUCCESS).all() and attempt <= op.NUM_OBJECTS + 2
     assert all(len(f) <= 2 for f in failed)
+
+
+def test_key_feature_of_a_full_basket_failure_covers_that_basket_only():
+    """z = (x, y) where the cube came to rest: within delta_z = 0.3 (normalized over the demonstrations, as
+    the failure memory and the recovery synthesis measure it) of every demonstrated placement into the same
+    basket and of none into another (with the height in z, no demonstrated placement was within delta_z)."""
+    from ccdp.experts import Normalizer
+
+    env = op.ObjectPacking(batch_size=12, seed=13, **op.ObjectPacking.demo_args)
+    td = env.reset()
+    finals, modes = [], []
+    for _ in range(op.CAPACITY):
+        td = ScriptedDemonstrator(env)(td)
+        modes.append(td[keys.MODE].numpy().copy())
+        td = env.step(td)["next"]
+        finals.append(td[keys.FINAL_STATE].numpy())
+    finals, modes = torch.as_tensor(np.concatenate(finals)), np.concatenate(modes)
+    assert set(modes) == {0, 1, 2}
+    norm = Normalizer(2).fit(finals)
+    full = op.ObjectPacking(batch_size=op.NUM_BASKETS, seed=14)
+    nxt = full.reset()
+    for b in range(op.NUM_BASKETS):
+        fill(full, b, [op.CAPACITY if c == b else 0 for c in range(op.NUM_BASKETS)])
+    nxt = step(full, nxt, [chunk_to(full, b, op.BASKETS[b]) for b in range(op.NUM_BASKETS)])
+    assert flag(nxt, keys.FAILURE).all()
+    z_fail = norm.normalize(nxt[keys.FINAL_STATE])
+    distance = (norm.normalize(finals)[:, None] - z_fail[None]).square().sum(-1).numpy()  # [demos, baskets]
+    same = modes[:, None] == np.arange(op.NUM_BASKETS)[None]
+    assert (distance[same] < 0.3).all() and (distance[~same] > 0.3).all()

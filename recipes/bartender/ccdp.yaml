@@ -31,6 +31,9 @@ diffusion: {schedule: cosine, steps: 100}
 sampler: {type: ddpm}
 train: {steps: 1500, batch_size: 256, lr: 3.0e-3}
 eval: {episodes: 100, max_attempts: 6, batch_size: 100}
-quick:
+quick:   # fast (README, quick scale): 256³ nets, 3000 steps, DDIM 25 steps
   demos: {episodes: 150}
-  train: {steps: 1000}
+  experts: {prior: {hidden: [256, 256, 256]}, state: {hidden: [256, 256, 256]}, history: {hidden: [256, 256, 256]},
+            recovery: {hidden: [256, 256, 256], train: {steps: 2000}}}
+  train: {steps: 3000}
+  sampler: {type: ddim, steps: 25, eta: 0.0}

@@ -1,7 +1,9 @@
 # CCDP on object_packing (paper eq. 5, H = 0): ε̂ = prior + w_s·(state − prior) + Σ_failures w_z·(recovery(z_i) − prior)
-# Key feature z = the final state (where the cube came to rest); a failure is a cube left above a full
-# basket's rim, so the recovery expert learns to place elsewhere than z^f. The failure memory lasts the
-# whole episode (all twelve placements).
+# Key feature z = the final state, (x, y) where the cube came to rest (the height is left out: inside a
+# basket it only says how full the basket was, and with it no demonstrated placement lay within delta_z of
+# a failure into the same basket; ccdp/tasks/object_packing/__init__.py). A failure is a cube left on a
+# full basket's stack, so the recovery expert learns to place elsewhere than z^f. The failure memory lasts
+# the whole episode (all twelve placements, across the sub-goals).
 task: object_packing
 method: ccdp
 seed: 0

@@ -16,11 +16,11 @@
                  cup's level.
      puddle      a visual disc on the table where spilled liquid lands.
 
-     The liquid itself is a geometric flow model in ccdp/tasks/bartender.py
+     The liquid itself is a geometric flow model in ccdp/tasks/bartender/flow.py
      (outflow from the tilt joint's angle, ballistic stream from the mouth);
      nothing here collides (contacts are off), gravity is compensated on the
      moving bodies (an arm that carries its load). Numbers here must agree
-     with the constants in bartender.py (a test checks it). -->
+     with the constants in ccdp/tasks/bartender/scene.py (a test checks it). -->
 <mujoco model="bartender">
   <compiler angle="radian" inertiafromgeom="false"/>
   <option timestep="0.004" integrator="implicitfast" gravity="0 0 -9.81">

@@ -10,19 +10,20 @@
      right_hand,   floating grippers: three slide joints (x, y, z) whose
      left_hand     values are the palm's world position, position servos with
                    force limits, gravity compensated (the arm carries itself).
-                   The palm box (4 cm cube) is the only colliding part; the
-                   two fingers are drawn only.
+                   The palm box (4 cm cube) is the only colliding part (and
+                   not while its grasp holds the object); the two fingers are
+                   drawn only.
      right_grasp,  weld equalities (hand -> object), off in the model. The
      left_grasp    task switches one on (data.eq_active) when its hand's grip
                    is commanded and the palm is within reach of the object,
                    with relpose set to the current relative pose, and off on
                    release or when the grip slips (the load it carries exceeds
-                   the grip limit; see object_manipulation.py).
+                   the grip limit; see ccdp/tasks/object_manipulation/).
 
      Collision bits: table and object contype 1 / conaffinity 1, palms
      contype 2 / conaffinity 1: palms touch the object and the table, never
      each other. Numbers here must agree with the constants in
-     object_manipulation.py (a test checks it). -->
+     ccdp/tasks/object_manipulation/scene.py (a test checks it). -->
 <mujoco model="object_manipulation">
   <compiler angle="radian" inertiafromgeom="false"/>
   <option timestep="0.008" integrator="Euler" gravity="0 0 -9.81" cone="pyramidal"/>

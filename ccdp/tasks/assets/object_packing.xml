@@ -4,8 +4,8 @@
      robot's base (the distance reference of "the nearest basket") is the world
      origin, beside the table's near edge.
 
-     basket_0..2  static open boxes at increasing distances from the robot
-                  (0.345, 0.541, 0.758 m). Interior 0.07 x 0.07 (half-width
+     basket_0..2  static open boxes at (0, 0.4), (0.4, 0.52), (0.8, 0.64): at
+                  increasing distances from the robot (0.400, 0.660, 1.029 m). Interior 0.07 x 0.07 (half-width
                   0.035), floor top at z = 0.01, rim (wall tops) at z = 0.22:
                   the 0.21 m shaft holds exactly four stacked 0.05 m cubes (the
                   fourth one's top at 0.21, 1 cm below the rim); a fifth one
@@ -60,26 +60,26 @@
     <camera name="overview" pos="-0.35 -0.8 0.95" xyaxes="0.791 -0.611 0 0.377 0.488 0.788" fovy="50"/>
     <camera name="top" pos="0.3 0.05 1.6" xyaxes="1 0 0 0 1 0" fovy="50"/>
 
-    <geom name="table" type="box" pos="0.35 0.05 -0.02" size="0.5 0.7 0.02" material="table" contype="1" conaffinity="1"/>
+    <geom name="table" type="box" pos="0.4 0.175 -0.02" size="0.6 0.575 0.02" material="table" contype="1" conaffinity="1"/>
     <!-- where the objects wait (visual only) -->
-    <geom name="area" type="box" pos="0.40 -0.275 0.0002" size="0.225 0.25 0.0002" material="area" contype="0" conaffinity="0"/>
+    <geom name="area" type="box" pos="0.425 0 0.0002" size="0.35 0.175 0.0002" material="area" contype="0" conaffinity="0"/>
     <!-- the robot's base (visual only): the origin of the basket distances -->
     <geom name="robot_base" type="cylinder" pos="0 0 0.03" size="0.05 0.03" material="robot" contype="0" conaffinity="0"/>
-    <body name="basket_0" pos="0.1 0.33 0">
+    <body name="basket_0" pos="0 0.4 0">
       <geom name="basket_0_floor" class="basket" pos="0 0 0.005" size="0.043000000000000003 0.043000000000000003 0.005"/>
       <geom name="basket_0_wall_xp" class="basket" pos="0.03900000000000001 0 0.11" size="0.004 0.043000000000000003 0.11"/>
       <geom name="basket_0_wall_xm" class="basket" pos="-0.03900000000000001 0 0.11" size="0.004 0.043000000000000003 0.11"/>
       <geom name="basket_0_wall_yp" class="basket" pos="0 0.03900000000000001 0.11" size="0.035 0.004 0.11"/>
       <geom name="basket_0_wall_ym" class="basket" pos="0 -0.03900000000000001 0.11" size="0.035 0.004 0.11"/>
     </body>
-    <body name="basket_1" pos="0.3 0.45 0">
+    <body name="basket_1" pos="0.4 0.52 0">
       <geom name="basket_1_floor" class="basket" pos="0 0 0.005" size="0.043000000000000003 0.043000000000000003 0.005"/>
       <geom name="basket_1_wall_xp" class="basket" pos="0.03900000000000001 0 0.11" size="0.004 0.043000000000000003 0.11"/>
       <geom name="basket_1_wall_xm" class="basket" pos="-0.03900000000000001 0 0.11" size="0.004 0.043000000000000003 0.11"/>
       <geom name="basket_1_wall_yp" class="basket" pos="0 0.03900000000000001 0.11" size="0.035 0.004 0.11"/>
       <geom name="basket_1_wall_ym" class="basket" pos="0 -0.03900000000000001 0.11" size="0.035 0.004 0.11"/>
     </body>
-    <body name="basket_2" pos="0.5 0.57 0">
+    <body name="basket_2" pos="0.8 0.64 0">
       <geom name="basket_2_floor" class="basket" pos="0 0 0.005" size="0.043000000000000003 0.043000000000000003 0.005"/>
       <geom name="basket_2_wall_xp" class="basket" pos="0.03900000000000001 0 0.11" size="0.004 0.043000000000000003 0.11"/>
       <geom name="basket_2_wall_xm" class="basket" pos="-0.03900000000000001 0 0.11" size="0.004 0.043000000000000003 0.11"/>
