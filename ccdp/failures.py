@@ -87,6 +87,13 @@ def _region_feature(root: TensorDictBase, nxt: TensorDictBase) -> torch.Tensor:
     return root[keys.REGION]
 
 
+def _device_of(td: TensorDictBase) -> torch.device | None:
+    """A tensordict's device, or that of its first leaf when it has none (None for an empty one)."""
+    if td.device is not None:
+        return td.device
+    return next((v.device for v in td.values(True, True)), None)
+
+
 class FailureMemory(Transform):
     """Records the key feature of every failed attempt, per batch element (see module docstring).
 
@@ -111,11 +118,17 @@ class FailureMemory(Transform):
         self._features: torch.Tensor | None = None
         self._mask: torch.Tensor | None = None
 
-    # The memory lives in the transform, like the physics lives in the env.
-    def _ensure(self, batch: int) -> None:
+    # The memory lives in the transform, like the physics lives in the env, on the device of the tensordicts
+    # it is given (the env's in a rollout, the policy's in deployment): it follows them there.
+    def _ensure(self, batch: int, device: torch.device | str | None = None) -> None:
+        if device is None:
+            device = self._features.device if self._features is not None else torch.device("cpu")
+        device = torch.device(device)
         if self._features is None or self._features.shape[0] != batch:
-            self._features = torch.zeros(batch, self.max_failures, self.feature_dim)
-            self._mask = torch.zeros(batch, self.max_failures, dtype=torch.bool)
+            self._features = torch.zeros(batch, self.max_failures, self.feature_dim, device=device)
+            self._mask = torch.zeros(batch, self.max_failures, dtype=torch.bool, device=device)
+        elif self._features.device != device:
+            self._features, self._mask = self._features.to(device), self._mask.to(device)
 
     def _write(self, td: TensorDictBase) -> TensorDictBase:
         td.set(keys.FAILURE_FEATURES, self._features.clone())
@@ -124,19 +137,19 @@ class FailureMemory(Transform):
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         batch = tensordict_reset.batch_size[0]
-        self._ensure(batch)
+        self._ensure(batch, _device_of(tensordict_reset))
         reset = None
         if tensordict is not None:
             reset = tensordict.get("_reset", None)
-        reset = torch.ones(batch, dtype=torch.bool) if reset is None else reset.reshape(batch).bool()
+        reset = (torch.ones(batch, dtype=torch.bool) if reset is None else reset.reshape(batch).bool()).to(self._mask.device)
         self._features[reset] = 0.0
         self._mask[reset] = False
         return self._write(tensordict_reset)
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         batch = next_tensordict.batch_size[0]
-        self._ensure(batch)
         failed = next_tensordict[self.RECORDS[self.records]].reshape(batch).bool()
+        self._ensure(batch, failed.device)
         diverged = tensordict.get(keys.DIVERGED, None)
         if diverged is not None:
             failed = failed & ~diverged.reshape(batch).bool()
@@ -150,13 +163,15 @@ class FailureMemory(Transform):
         self._features = self._mask = None
 
     def fill(self, td: TensorDictBase) -> TensorDictBase:
-        """Write the memory (sized for ``td``'s batch) into ``td``."""
-        self._ensure(td.batch_size[0])
+        """Write the memory (sized for ``td``'s batch, on its device) into ``td``."""
+        self._ensure(td.batch_size[0], _device_of(td))
         return self._write(td)
 
     def record(self, failed: torch.Tensor, z: torch.Tensor) -> None:
-        """Append ``z[b]`` for every ``b`` with ``failed[b]``; a full memory drops its oldest entry."""
-        self._ensure(failed.shape[0])
+        """Append ``z[b]`` for every ``b`` with ``failed[b]``; a full memory drops its oldest entry (on ``z``'s
+        device)."""
+        self._ensure(failed.shape[0], z.device)
+        failed, z = failed.to(z.device), z.to(self._features.dtype)
         full = self._mask.all(dim=1) & failed
         if full.any():  # drop oldest: shift left by one
             self._features[full] = torch.roll(self._features[full], -1, dims=1)

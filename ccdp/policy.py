@@ -14,6 +14,11 @@ from its own generator, seeded from (policy seed, episode id) and advanced
 only by that episode's own decisions: a scene's actions do not depend on the
 batch it is evaluated in. Without episode ids, one generator serves the batch.
 
+Devices. The policy's generators live on its device (``policy.to("cuda")`` moves them: the
+shared one is reseeded there, the per-episode ones are made anew on it), so CUDA sampling draws
+its noise on the GPU. A CUDA generator's stream differs from a CPU one's: runs are seeded and
+repeatable per device, not equal across devices.
+
 Any leading batch shape is accepted (e.g. [2, 1] inside TorchRL's
 ``SerialEnv``/``ParallelEnv``): the policy samples over the flattened batch and
 writes its outputs back in the tensordict's shape.
@@ -39,9 +44,11 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
+from torchrl.data import Composite, Unbounded
 
 from ccdp import keys
 from ccdp.composers import ComposedEps
+from ccdp.devices import resolve_device
 from ccdp.diffusion import Sampler
 from ccdp.experts import Normalizer
 from ccdp.failures import FailureMemory
@@ -79,7 +86,7 @@ class CCDPPolicy(TensorDictModuleBase):
         self.register_buffer("action_low", torch.as_tensor(action_low, dtype=torch.float32))
         self.register_buffer("action_high", torch.as_tensor(action_high, dtype=torch.float32))
         self.seed = int(seed)
-        self.generator = torch.Generator().manual_seed(self.seed)
+        self.generator = torch.Generator(device=self.device).manual_seed(self.seed)
         self._episode_generators: dict[int, torch.Generator] = {}
         wanted = [k for k in eps.in_keys if k not in (keys.NOISY_ACTION, keys.TIMESTEP, keys.REGION)]
         if selector is not None:
@@ -90,10 +97,12 @@ class CCDPPolicy(TensorDictModuleBase):
 
     @classmethod
     def from_run(cls, path, device: str | torch.device = "cpu", seed: int = 0) -> "CCDPPolicy":
-        """The policy of a trained run directory, on ``device``."""
+        """The policy of a trained run directory, on ``device`` (``cpu``, ``cuda``, ``cuda:N``), whatever device the
+        run was trained on."""
         from ccdp.run import build_policy, load_run  # the run module builds policies: imported here, not above
 
-        return build_policy(load_run(path), seed=seed).to(device)
+        device = resolve_device(device, flag="device")
+        return build_policy(load_run(path, device=device), seed=seed).to(device)
 
     # ----------------------------------------------------------- deployment
     def reset(self) -> None:
@@ -104,9 +113,9 @@ class CCDPPolicy(TensorDictModuleBase):
 
     @torch.no_grad()
     def select_action(self, observation: TensorDictBase) -> torch.Tensor:
-        """The next executed waypoint [B, d_a] (or [d_a] for an unbatched observation)."""
+        """The next executed waypoint [B, d_a] (or [d_a] for an unbatched observation), on the policy's device."""
         unbatched = observation.batch_dims == 0
-        td = observation.unsqueeze(0) if unbatched else observation.clone(False)
+        td = (observation.unsqueeze(0) if unbatched else observation.clone(False)).to(self.device)
         if not self._queue:
             if self.memory is not None:
                 self.memory.fill(td)
@@ -134,6 +143,32 @@ class CCDPPolicy(TensorDictModuleBase):
     def action_dim(self) -> int:
         return self.action_low.shape[-1]
 
+    @property
+    def device(self) -> torch.device:
+        """Where the policy samples (its buffers' device)."""
+        return self.action_low.device
+
+    @property
+    def spec(self) -> Composite:
+        """What :meth:`forward` writes, per batch row. A TorchRL collector reads it instead of running the policy
+        once to learn its outputs (a run that would advance the noise streams; in worker processes nobody could
+        restart them afterwards)."""
+        out = {keys.ACTION: Unbounded(shape=(self.execute, self.action_dim)),
+               keys.ACTION_CHUNK: Unbounded(shape=(self.predict, self.action_dim)),
+               keys.DIVERGED: Unbounded(shape=(1,), dtype=torch.bool),
+               keys.CLIPPED_STEPS: Unbounded(shape=(1,), dtype=torch.long)}
+        if self.selector is not None:
+            out[keys.REGION] = Unbounded(shape=(self.selector.num_regions,))
+        return Composite(out, shape=(), device=self.device)
+
+    def _apply(self, fn, recurse: bool = True):
+        """``.to(device)``: the buffers move, and the generators follow them (reseeded on the new device)."""
+        super()._apply(fn, recurse)
+        if self.generator.device != self.device:
+            self.generator = torch.Generator(device=self.device)
+            self.reseed(self.seed)
+        return self
+
     def reseed(self, seed: int) -> None:
         self.seed = int(seed)
         self.generator.manual_seed(self.seed)
@@ -147,7 +182,8 @@ class CCDPPolicy(TensorDictModuleBase):
         for e in episodes.reshape(-1).tolist():
             g = self._episode_generators.get(e)
             if g is None:
-                g = torch.Generator().manual_seed(int(np.random.SeedSequence([self.seed, e]).generate_state(1)[0]))
+                g = torch.Generator(device=self.device)
+                g.manual_seed(int(np.random.SeedSequence([self.seed, e]).generate_state(1)[0]))
             current[e] = g
         self._episode_generators = current
         return [current[e] for e in episodes.reshape(-1).tolist()]
@@ -158,7 +194,7 @@ class CCDPPolicy(TensorDictModuleBase):
         n = batch.numel()
         present = td.keys(include_nested=True)
         work = TensorDict({k: td.get(k).reshape(n, *td.get(k).shape[len(batch):]) for k in self.in_keys
-                           if k in present}, batch_size=[n])
+                           if k in present}, batch_size=[n]).to(self.device)
         generator = self.generators(td.get(keys.EPISODE) if keys.EPISODE in present else None)
         if self.selector is not None:
             region = self.selector(work, generator=generator)

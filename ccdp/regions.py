@@ -28,12 +28,12 @@ def num_regions(selector: dict, num_modes: int) -> int:
 def region_index(actions: torch.Tensor, bins: list[int], low, high) -> torch.Tensor:
     """Grid cell of the first waypoint of each chunk ``actions`` [M, L, d_a] -> [M] (row-major)."""
     first = actions[:, 0, : len(bins)]
-    low = torch.as_tensor(low[: len(bins)], dtype=first.dtype)
-    high = torch.as_tensor(high[: len(bins)], dtype=first.dtype)
-    counts = torch.as_tensor(bins)
+    low = torch.as_tensor(low[: len(bins)], dtype=first.dtype, device=first.device)
+    high = torch.as_tensor(high[: len(bins)], dtype=first.dtype, device=first.device)
+    counts = torch.as_tensor(bins, device=first.device)
     cell = ((first - low) / (high - low) * counts).floor().long()
     cell = torch.minimum(cell.clamp(min=0), counts - 1)
-    index = torch.zeros(first.shape[0], dtype=torch.long)
+    index = torch.zeros(first.shape[0], dtype=torch.long, device=first.device)
     for d in range(len(bins)):
         index = index * bins[d] + cell[:, d]
     return index
@@ -71,7 +71,7 @@ class RegionSelector(nn.Module):
     def forward(self, td: TensorDictBase, generator=None) -> torch.Tensor:
         """One-hot regions [B, R]; ``generator``: one for the batch, or a sequence of one per row."""
         B = td.batch_size[0]
-        failed = torch.zeros(B, self.num_regions, dtype=torch.bool)
+        failed = torch.zeros(B, self.num_regions, dtype=torch.bool, device=self.weights.device)
         features = td.get(keys.FAILURE_FEATURES, None)
         if features is not None:
             mask = td[keys.FAILURE_MASK]
