@@ -1,41 +1,49 @@
 """``ccdp reproduce``: the paper's experiments — every task × method, a table beside the paper, figures.
 
-For every task, method and training seed it runs ``recipes/<task>/<method>.yaml``
-end to end (demos, training with ``train.seed`` = that seed, evaluation on the
-``test`` split) into ``OUT/<task>/<method>/seed<k>/`` and collects the results
-JSON files into ``OUT/results.csv`` (one row per run), ``OUT/results.md`` (per
-task × method: mean ± std over training seeds, and the Wilson 95 % interval of
-the pooled test episodes, beside the paper's numbers) and the figures
-``OUT/success_rate.png`` / ``OUT/implicit_objective.png``. The top-level ``seed``
-chooses the demonstrations and the test scenarios; it is the same for every
-training seed, so the spread over seeds is the training's own.
+For every task, method and training seed it runs ``recipes/<task>/<method>.yaml`` end to end (demos,
+training with ``train.seed`` = that seed, evaluation on the ``test`` split) into
+``OUT/<task>/<method>/seed<k>/`` and writes the report (:mod:`ccdp.report`: ``results.csv``,
+``results.md``, ``success_rate.png``, ``implicit_objective.png``, ``success_by_attempt.png``) and, with
+``videos=True``, ``OUT/videos/<task>_<method>.mp4`` (the first test episode of the first training seed).
+The top-level ``seed`` chooses the demonstrations and the test scenarios; it is the same for every
+training seed, so the spread over seeds is the training's own. Default tasks: the paper's five.
+
+Work shared inside a reproduction (results identical to running every recipe alone):
+
+- the demonstrations: recorded once per task and (episodes, seed, horizon), in
+  ``OUT/<task>/demos/<episodes>ep-seed<S>-H<h>L<l>p<p>/``, and trained on by every method that asks for them;
+- the experts: a network whose training record (:func:`ccdp.training_plan.expert_record`: spec, training
+  settings, seeds, schedule, normalizers, demonstrations) and whose dependencies' records equal those of a
+  network already trained in this reproduction is not trained again: its checkpoint is copied into the
+  run, which ``train_run(resume=True)`` then keeps (:class:`ExpertCache`).
+
+Resuming: the same command continues a reproduction that was killed at any point. A run is finished when
+its ``TRAINED`` marker, its ``recipe.yaml`` (the very recipe asked for) and a ``results.json`` of that
+recipe's test evaluation are there; a trained run without results is only evaluated; an unfinished
+training continues (``train_run(resume=True)``: finished experts kept, an interrupted one from its
+in-progress checkpoint). Every file is written atomically, so none is ever read half-written. A run folder
+that holds a run of another recipe is refused (nothing on disk is lost) unless ``overwrite``, which
+removes the selected runs and their demonstrations first. ``OUT/timings.json`` keeps each stage's wall
+and CPU seconds.
 """
 
 from __future__ import annotations
 
-import csv
+import dataclasses
+import hashlib
 import json
-import statistics
+import os
+import shutil
+import time
 from pathlib import Path
 
+import yaml
+
 from ccdp.errors import CCDPError
+from ccdp.report import METHODS, PAPER_TASKS, atomic_write, sort_results, write_report
 
-METHODS = ("dp", "dp_star", "ccdp")
-METHOD_LABELS = {"dp": "DP", "dp_star": "DP*", "ccdp": "CCDP"}
-
-# Headline numbers of the paper (Fig. 5), in %: success and implicit objective.
-PAPER_SUCCESS = {
-    "door_opening": {"ccdp": 99, "dp": 76, "dp_star": 100},
-    "button_pressing": {"ccdp": 96, "dp": 73, "dp_star": 86},
-    "object_manipulation": {"ccdp": 70, "dp": 40, "dp_star": 72},
-    "object_packing": {"ccdp": 94, "dp": 10, "dp_star": 100},
-    "bartender": {"ccdp": 100, "dp": 27, "dp_star": 100},
-}
-PAPER_IMPLICIT = {
-    "object_manipulation": {"ccdp": 66, "dp": 88, "dp_star": 38},
-    "object_packing": {"ccdp": 73, "dp": 62, "dp_star": 48},
-    "bartender": {"ccdp": 97, "dp": 100, "dp_star": 12},
-}
+VIDEOS = "videos"
+STAGES = ("demos", "train", "eval", "video")
 
 
 def default_recipes_dir() -> Path:
@@ -46,150 +54,294 @@ def available_tasks(recipes: Path) -> list[str]:
     return sorted(p.name for p in recipes.iterdir() if p.is_dir() and (p / "ccdp.yaml").exists())
 
 
-def reproduce(out: str | Path, *, tasks: list[str] | None = None, methods: list[str] | None = None,
-              quick: bool = False, seed: int = 0, recipes: str | Path | None = None,
-              progress: bool = True, overwrite: bool = False, train_seeds: list[int] | None = None) -> list[dict]:
-    from ccdp.evaluation import check_fresh, run_recipe, summary_line
-    from ccdp.recipe import load_recipe
+def default_tasks(recipes: Path) -> list[str]:
+    """The paper's five tasks (those the recipes folder has), else every task it has."""
+    return [t for t in PAPER_TASKS if (recipes / t / "ccdp.yaml").exists()] or available_tasks(recipes)
 
-    out = Path(out)
-    recipes = Path(recipes) if recipes else default_recipes_dir()
-    if not recipes.is_dir():
-        raise CCDPError(f"{recipes}: no recipes directory; pass --recipes DIR")
-    tasks = tasks or available_tasks(recipes)
-    methods = methods or list(METHODS)
-    for m in methods:
-        if m not in METHODS:
-            raise CCDPError(f"--methods: unknown method '{m}' (known: {', '.join(METHODS)})")
-    paths = {(t, m): recipes / t / f"{m}.yaml" for t in tasks for m in methods}
-    for (t, m), path in paths.items():
-        if not path.is_file():
-            raise CCDPError(f"--tasks/--methods: no recipe {path}")
-    train_seeds = [0] if train_seeds is None else list(train_seeds)
-    recipes_of = {(t, m, k): load_recipe(path, overrides=[f"seed={seed}", f"train.seed={k}"], quick=quick)
-                  for (t, m), path in paths.items() for k in train_seeds}
-    if not overwrite:
-        for t, m, k in recipes_of:
-            check_fresh(run_dir(out, t, m, k))
-    results = []
-    for (t, m, k), recipe in recipes_of.items():
-        result = run_recipe(recipe, run_dir(out, t, m, k), seed=seed, progress=progress, overwrite=overwrite)
-        result["train_seed"] = k
-        results.append(result)
-        print(summary_line(result) + f"  train seed {k}", flush=True)
-    write_tables(results, out)
-    write_figures(results, out)
-    return results
+
+@dataclasses.dataclass
+class Job:
+    """One run of a reproduction: a task × method × training seed, its resolved recipe and its folder."""
+
+    task: str
+    method: str
+    train_seed: int
+    recipe: object  # ccdp.recipe.Recipe
+    run: Path
+
+    @property
+    def label(self) -> str:
+        return f"{self.task}/{self.method}/seed{self.train_seed}"
 
 
 def run_dir(out: Path, task: str, method: str, train_seed: int) -> Path:
     return Path(out) / task / method / f"seed{train_seed}"
 
 
-def aggregate(results: list[dict]) -> list[dict]:
-    """One row per task × method: mean ± std over training seeds, and pooled Wilson intervals."""
-    from ccdp.evaluation import wilson_interval
-
-    groups: dict[tuple[str, str], list[dict]] = {}
-    for r in results:
-        groups.setdefault((r["task"], r["method"]), []).append(r)
-    rows = []
-    for (task, method), runs in groups.items():
-        def spread(key):
-            values = [r[key] for r in runs if r.get(key) is not None]
-            if not values:
-                return None, None
-            return statistics.fmean(values), (statistics.stdev(values) if len(values) > 1 else 0.0)
-
-        episodes = sum(r["episodes"] for r in runs)
-        successes = sum(round(r["success_rate"] * r["episodes"]) for r in runs)
-        row = {"task": task, "method": method, "train_seeds": [r.get("train_seed") for r in runs],
-               "episodes": episodes, "split": runs[0].get("split")}
-        for key in ("success_rate", "implicit_objective_rate", "mean_attempts", "repeat_failure_rate"):
-            row[key], row[key + "_std"] = spread(key)
-        row["success_ci95"] = wilson_interval(successes, episodes)
-        rows.append(row)
-    return rows
+def demos_dir(out: Path, recipe) -> Path:
+    """Where a reproduction keeps the demonstrations a recipe asks for (one folder per distinct request)."""
+    h = recipe.horizon
+    name = f"{int(recipe.demos['episodes'])}ep-seed{recipe.seed}-H{h.history}L{h.predict}p{h.execute}"
+    return Path(out) / recipe.task / "demos" / name
 
 
-def write_tables(results: list[dict], out: Path) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    fields = ["task", "method", "train_seed", "split", "episodes", "seed", "success_rate", "paper_success",
-              "implicit_objective_rate", "paper_implicit", "mean_attempts", "repeat_failure_rate"]
-    with (out / "results.csv").open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=fields)
-        writer.writeheader()
-        for r in results:
-            writer.writerow({**{k: r.get(k) for k in fields},
-                             "paper_success": _paper(PAPER_SUCCESS, r), "paper_implicit": _paper(PAPER_IMPLICIT, r)})
-    lines = ["| task | method | success (ours) | 95 % CI | success (paper) | implicit (ours) | implicit (paper) "
-             "| mean attempts | repeat-failure rate |", "|---|---|---|---|---|---|---|---|---|"]
+def plan_jobs(out: Path, *, tasks, methods, quick: bool, seed: int, recipes: Path, train_seeds) -> list[Job]:
+    """Every run, its recipe loaded and validated (before anything is written)."""
+    from ccdp.recipe import load_recipe
 
-    def pct(mean, std=None):
-        if mean is None:
-            return "—"
-        return f"{100 * mean:.0f}" + ("" if not std else f" ± {100 * std:.0f}")
-
-    rows = aggregate(results)
-    for r in rows:
-        paper_s, paper_i = _paper(PAPER_SUCCESS, r), _paper(PAPER_IMPLICIT, r)
-        lo, hi = r["success_ci95"]
-        lines.append(f"| {r['task']} | {METHOD_LABELS.get(r['method'], r['method'])} | "
-                     f"{pct(r['success_rate'], r['success_rate_std'])} | {100 * lo:.0f}–{100 * hi:.0f} | "
-                     f"{'—' if paper_s is None else paper_s} | "
-                     f"{pct(r['implicit_objective_rate'], r['implicit_objective_rate_std'])} | "
-                     f"{'—' if paper_i is None else paper_i} | {r['mean_attempts']:.2f} | "
-                     f"{r['repeat_failure_rate']:.2f} |")
-    seeds = sorted({len(r["train_seeds"]) for r in rows})
-    per_run = sorted({r["episodes"] for r in results})
-    lines.append("")
-    lines.append(f"Success and implicit objective in %: mean ± std over {'/'.join(map(str, seeds))} training "
-                 f"seed(s), {'/'.join(map(str, per_run))} {results[0].get('split', 'test')}-split episodes per "
-                 "run; the 95 % CI is the Wilson interval of all the row's episodes pooled.")
-    (out / "results.md").write_text("\n".join(lines) + "\n")
-    print((out / "results.md").read_text())
+    for m in methods:  # a method is a recipe file recipes/<task>/<method>.yaml (dp, dp_star, ccdp, ccdp_set, …)
+        if not m.replace("_", "").isalnum():
+            raise CCDPError(f"--methods: {m!r} is not a recipe name (e.g. {', '.join(METHODS)}, ccdp_paper, ccdp_set)")
+    jobs = []
+    for t in tasks:
+        for m in methods:
+            path = recipes / t / f"{m}.yaml"
+            if not path.is_file():
+                raise CCDPError(f"--tasks/--methods: no recipe {path}")
+            for k in train_seeds:
+                recipe = load_recipe(path, overrides=[f"seed={seed}", f"train.seed={k}"], quick=quick)
+                jobs.append(Job(t, m, k, recipe, run_dir(out, t, m, k)))
+    return jobs
 
 
-def _paper(table: dict, r: dict):
-    return table.get(r["task"], {}).get(r["method"])
+# ------------------------------------------------------------------ what is finished
+def same_recipe(job: Job) -> bool:
+    path = job.run / "recipe.yaml"
+    return path.is_file() and path.read_text() == job.recipe.to_yaml()
 
 
-def write_figures(results: list[dict], out: Path) -> None:
-    try:
-        import matplotlib
+def check_resumable(job: Job) -> None:
+    """Refuse a run folder that holds a run of another recipe (resuming would replace it)."""
+    from ccdp.experts.checkpoint import first_difference
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:  # the [viz] extra is optional
-        print("matplotlib is not installed: no figures (pip install -e '.[viz]')")
+    path = job.run / "recipe.yaml"
+    if not path.is_file() or same_recipe(job):
         return
-    results = aggregate(results)
-    for metric, paper, name in (("success_rate", PAPER_SUCCESS, "success_rate.png"),
-                                ("implicit_objective_rate", PAPER_IMPLICIT, "implicit_objective.png")):
-        rows = [r for r in results if r.get(metric) is not None]
-        if not rows:
-            continue
-        tasks = sorted({r["task"] for r in rows})
-        methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
-        fig, ax = plt.subplots(figsize=(1.8 + 1.6 * len(tasks), 3.2))
-        width = 0.8 / len(methods)
-        for j, m in enumerate(methods):
-            xs = [i + (j - (len(methods) - 1) / 2) * width for i in range(len(tasks))]
-            mine = [next((r for r in rows if r["task"] == t and r["method"] == m), None) for t in tasks]
-            ours = [100 * r[metric] if r else float("nan") for r in mine]
-            spread = [100 * (r[metric + "_std"] or 0) if r else 0 for r in mine]
-            ax.bar(xs, ours, width * 0.9, yerr=spread, capsize=2, label=f"{METHOD_LABELS[m]} (ours)", color=f"C{j}")
-            theirs = [paper.get(t, {}).get(m) for t in tasks]
-            ax.scatter([x for x, v in zip(xs, theirs) if v is not None], [v for v in theirs if v is not None],
-                       marker="_", s=300, color="k", zorder=3, label="paper" if j == 0 else None)
-        ax.set_xticks(range(len(tasks)), tasks, rotation=15)
-        ax.set_ylim(0, 105)
-        ax.set_ylabel(metric.replace("_", " ") + " (%)")
-        ax.legend(fontsize=7, ncol=2)
-        fig.tight_layout()
-        fig.savefig(out / name, dpi=120)
-        plt.close(fig)
+    try:
+        stored = yaml.safe_load(path.read_text())
+    except yaml.YAMLError:
+        stored = None
+    diff = first_difference(stored, yaml.safe_load(job.recipe.to_yaml())) if isinstance(stored, dict) else "unreadable"
+    raise CCDPError(f"{job.run}: holds a run of another recipe ({diff}); pass --overwrite to redo it, or choose "
+                    "another --out")
 
 
-def load_results(out: str | Path) -> list[dict]:
-    return [json.loads(p.read_text()) for p in sorted(Path(out).glob("*/*/seed*/results.json"))]
+def finished_result(job: Job, seed: int) -> dict | None:
+    """The run's results, if the run is finished: trained from this recipe and evaluated as it asks."""
+    if not ((job.run / "TRAINED").exists() and same_recipe(job)):
+        return None
+    try:
+        result = json.loads((job.run / "results.json").read_text())
+    except (OSError, ValueError):
+        return None
+    expected = {"task": job.task, "method": job.recipe.method, "split": "test", "seed": seed,
+                "episodes": int(job.recipe.eval["episodes"])}
+    return result if all(result.get(k) == v for k, v in expected.items()) else None
+
+
+# ------------------------------------------------------------------ stage times
+class StageTimes:
+    """Wall and CPU seconds of every stage, kept in ``OUT/timings.json`` (written atomically after each)."""
+
+    def __init__(self, out: Path):
+        self.path = Path(out) / "timings.json"
+        try:
+            self.stored = json.loads(self.path.read_text())
+        except (OSError, ValueError):
+            self.stored = {}
+        self.now: list[tuple[str, str, str]] = []  # (what, stage, "done" | "reused") in this invocation
+
+    def run(self, what: str, stage: str, work):
+        wall, cpu = time.perf_counter(), time.process_time()
+        value = work()
+        self.stored.setdefault(what, {})[stage] = {"wall_s": round(time.perf_counter() - wall, 2),
+                                                   "cpu_s": round(time.process_time() - cpu, 2)}
+        self.now.append((what, stage, "done"))
+        _write_json(self.stored, self.path)
+        return value
+
+    def reused(self, what: str, stage: str) -> None:
+        self.now.append((what, stage, "reused"))
+
+    def table(self) -> str:
+        """Per task: demos, and per run train / eval / video (wall s; '·' = finished before this invocation)."""
+        rows, sums, cpu = [], dict.fromkeys(STAGES, 0.0), 0.0
+        for what in dict.fromkeys(w for w, _, _ in self.now):
+            cells = []
+            for stage in STAGES:
+                status = next((s for w, st, s in self.now if w == what and st == stage), None)
+                if status == "done":
+                    sums[stage] += self.stored[what][stage]["wall_s"]
+                    cpu += self.stored[what][stage]["cpu_s"]
+                cells.append(f"{self.stored[what][stage]['wall_s']:.0f}" if status == "done" else
+                             "·" if status == "reused" else "")
+            rows.append(f"| {what} | " + " | ".join(cells) + " |")
+        head = ["| stage times (wall s) | " + " | ".join(STAGES) + " |", "|---" * (len(STAGES) + 1) + "|"]
+        total = "| total | " + " | ".join(f"{sums[s]:.0f}" for s in STAGES) + " |"
+        return "\n".join(head + rows + [total, "", f"wall {sum(sums.values()):.0f} s, CPU {cpu:.0f} s "
+                                                    "(this process, all threads)"]) + "\n"
+
+
+def _write_json(obj: dict, path: Path) -> None:
+    from ccdp.experts.checkpoint import write_json
+
+    write_json(obj, path)
+
+
+# ------------------------------------------------------------------ shared experts
+class ExpertCache:
+    """Content-addressed expert checkpoints of one reproduction: the key of a network is the hash of its
+    training record and of the keys of the networks its training depends on (recovery synthesis, residual
+    base), so two runs whose network would be trained identically share one training."""
+
+    def __init__(self):
+        self.index: dict[str, Path] = {}
+
+    @staticmethod
+    def keys(recipe, demos) -> dict[str, str]:
+        from ccdp.training_plan import _dependencies, plan_training
+
+        records = plan_training(recipe, Path(os.devnull), demos, resume=False).records  # reads nothing
+        keys: dict[str, str] = {}
+
+        def key(name: str) -> str:
+            if name not in keys:
+                deps = [key(d) for d in sorted(_dependencies(recipe, name))]
+                payload = json.dumps({"record": records[name], "depends": deps}, sort_keys=True, default=str)
+                keys[name] = hashlib.sha256(payload.encode()).hexdigest()
+            return keys[name]
+
+        return {name: key(name) for name in records}
+
+    def register(self, job: Job, keys: dict[str, str]) -> None:
+        from ccdp.run import expert_path
+
+        for name, key in keys.items():
+            if expert_path(job.run, name).is_file():
+                self.index.setdefault(key, expert_path(job.run, name))
+
+    def lend(self, job: Job, keys: dict[str, str]) -> list[str]:
+        """Copy every already-trained network the job's recipe would train identically into its run."""
+        from ccdp.run import expert_path
+
+        lent = []
+        for name, key in keys.items():
+            donor, target = self.index.get(key), expert_path(job.run, name)
+            if donor is None or target.exists() or donor == target:
+                continue
+            _copy_atomic(donor, target)
+            stats = donor.parent.parent / "recovery" / f"{donor.stem}.json"  # its recovery data's statistics
+            if stats.is_file():
+                _copy_atomic(stats, job.run / "recovery" / f"{name}.json")
+            lent.append(f"'{name}' from {donor.parent.parent.relative_to(donor.parents[4]).as_posix()}")
+        return lent
+
+
+def _copy_atomic(source: Path, target: Path) -> None:
+    atomic_write(target, lambda tmp: shutil.copyfile(source, tmp))
+
+
+# ------------------------------------------------------------------ the stages
+def task_demos(out: Path, recipe, times: StageTimes, progress: bool):
+    """The demonstrations a recipe asks for: loaded if this reproduction recorded them, else recorded."""
+    from ccdp.data import load_demos, record_demos, save_demos
+
+    path = demos_dir(out, recipe)
+    label = f"{recipe.task}/demos/{path.name}"
+    if (path / "meta.json").is_file():
+        times.reused(label, "demos")
+        return load_demos(path, horizon=recipe.horizon.as_dict(), task=recipe.task)
+
+    def record():
+        h = recipe.horizon
+        data, meta = record_demos(recipe.task, int(recipe.demos["episodes"]), recipe.seed, history=h.history,
+                                  predict=h.predict, execute=h.execute, progress=progress)
+        save_demos(data, meta, path)
+        return load_demos(path, horizon=recipe.horizon.as_dict(), task=recipe.task)  # exactly what is on disk
+    return times.run(label, "demos", record)
+
+
+def run_job(job: Job, demos, meta, seed: int, cache: ExpertCache, times: StageTimes, *, progress: bool,
+            device, workers: int) -> dict:
+    from ccdp.devices import device_kwargs
+    from ccdp.evaluation import evaluate
+    from ccdp.training import train_run
+
+    keys = cache.keys(job.recipe, demos)
+    result = finished_result(job, seed)
+    if result is not None:
+        times.reused(job.label, "train")
+        times.reused(job.label, "eval")
+        cache.register(job, keys)
+        return result
+    if (job.run / "TRAINED").exists() and same_recipe(job):
+        times.reused(job.label, "train")
+    else:
+        def train():
+            for lent in cache.lend(job, keys):
+                print(f"{job.label}: reusing expert {lent} (the same training record)", flush=True)
+            train_run(job.recipe, job.run, demos, resume=True, progress=progress, demos_meta=meta,
+                      **device_kwargs(device))
+        times.run(job.label, "train", train)
+    cache.register(job, keys)
+
+    def evaluation():
+        result = evaluate(job.run, int(job.recipe.eval["episodes"]), seed, progress=progress, device=device,
+                          workers=workers)
+        _write_json(result, job.run / "results.json")
+        return result
+    return times.run(job.label, "eval", evaluation)
+
+
+def job_video(out: Path, job: Job, seed: int, times: StageTimes) -> None:
+    """``OUT/videos/<task>_<method>.mp4``: the first test episode, as the evaluation scored it."""
+    from ccdp.video import record_episode
+
+    path = Path(out) / VIDEOS / f"{job.task}_{job.method}.mp4"
+    if path.is_file():
+        times.reused(job.label, "video")
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    times.run(job.label, "video", lambda: record_episode(job.run, path, split="test", seed=seed, episode=0))
+
+
+# ------------------------------------------------------------------ the whole reproduction
+def reproduce(out: str | Path, *, tasks: list[str] | None = None, methods: list[str] | None = None,
+              quick: bool = False, seed: int = 0, recipes: str | Path | None = None,
+              progress: bool = True, overwrite: bool = False, train_seeds: list[int] | None = None,
+              device=None, workers: int = 1, videos: bool = False) -> list[dict]:
+    """Run (or continue) the reproduction into ``out``; returns the results dicts (each with ``train_seed``)."""
+    from ccdp.evaluation import summary_line
+
+    out = Path(out)
+    recipes = Path(recipes) if recipes else default_recipes_dir()
+    if not recipes.is_dir():
+        raise CCDPError(f"{recipes}: no recipes directory; pass --recipes DIR")
+    tasks = tasks or default_tasks(recipes)
+    train_seeds = [0] if train_seeds is None else list(dict.fromkeys(train_seeds))
+    jobs = plan_jobs(out, tasks=tasks, methods=list(methods or METHODS), quick=quick, seed=seed, recipes=recipes,
+                     train_seeds=train_seeds)
+    if int(workers) < 1:
+        raise CCDPError(f"--workers: must be >= 1, got {workers}")
+    if overwrite:
+        for path in {j.run for j in jobs} | {demos_dir(out, j.recipe) for j in jobs}:
+            shutil.rmtree(path, ignore_errors=True)
+    else:
+        for job in jobs:
+            check_resumable(job)
+    times, cache, results = StageTimes(out), ExpertCache(), []
+    try:
+        for job in jobs:
+            demos, meta = task_demos(out, job.recipe, times, progress)
+            result = run_job(job, demos, meta, seed, cache, times, progress=progress, device=device,
+                             workers=int(workers))
+            results.append({**result, "train_seed": job.train_seed})
+            print(summary_line(result) + f"  train seed {job.train_seed}", flush=True)
+            if videos and job.train_seed == train_seeds[0]:
+                job_video(out, job, seed, times)
+    except KeyboardInterrupt:
+        print(f"interrupted: what is finished is kept in {out}; the same command resumes", flush=True)
+        raise
+    write_report(sort_results(results), out)
+    print(times.table())
+    return results

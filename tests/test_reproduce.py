@@ -1,0 +1,181 @@
+"""``ccdp reproduce``: a reproduction killed at any point resumes to the very same results; shared experts are
+trained once and give what training them alone gives; the report is redrawn from the results JSON alone.
+
+A tiny reach2d reproduction (DP, DP*, CCDP; a few demos, train steps and episodes) runs in subprocesses, as a
+user runs it: once uninterrupted, once killed (SIGKILL) between two runs and once interrupted (SIGINT) inside
+a training, each then resumed with the same command. DP's expert is named and specified like CCDP's state
+expert, so the two have one training record and CCDP borrows DP's network.
+"""
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+import yaml
+
+from ccdp.cli import main
+
+COMMON = {"task": "reach2d", "seed": 0, "horizon": {"history": 0, "predict": 1, "execute": 1},
+          "demos": {"episodes": 16}, "diffusion": {"schedule": "cosine", "steps": 10},
+          "sampler": {"type": "ddim", "steps": 3}, "train": {"steps": 40, "batch_size": 16, "lr": 1e-3},
+          "failures": {"feature": "action", "delta_z": 0.3, "max_failures": 3},
+          "eval": {"episodes": 6, "max_attempts": 3, "batch_size": 3}}
+STATE = {"type": "mlp", "conditions": ["observation"], "hidden": [16]}
+RECIPES = {
+    "dp": {"method": "dp", "experts": {"state": STATE}, "graph": "state"},
+    "dp_star": {"method": "dp_star", "graph": "policy",
+                "experts": {"policy": {"type": "mlp", "conditions": ["observation", "region"], "hidden": [16]}},
+                "failures": {"feature": "region", "delta_z": 0.3},
+                "selector": {"type": "region", "regions": "labels", "mode": "uniform"}},
+    "ccdp": {"method": "ccdp",
+             "experts": {"prior": {"type": "mlp", "conditions": [], "hidden": [16]}, "state": STATE,
+                         "recovery": {"type": "mlp", "conditions": ["failure"], "hidden": [16],
+                                      "train": {"steps": 1500},  # in-progress checkpoints at 500, 1000
+                                      "data": {"source": "recovery", "states": 8, "actions_per_state": 4}}},
+             "graph": {"base": "prior", "terms": ["state", {"expert": "recovery", "foreach": "failures"}]}},
+}
+REPORT = ("results.md", "results.csv")
+RESULTS = [f"reach2d/{m}/seed0/results.json" for m in RECIPES]
+
+
+@pytest.fixture(scope="module")
+def recipes(tmp_path_factory):
+    root = tmp_path_factory.mktemp("recipes")
+    (root / "reach2d").mkdir()
+    for method, recipe in RECIPES.items():
+        (root / "reach2d" / f"{method}.yaml").write_text(yaml.safe_dump({**COMMON, **recipe}, sort_keys=False))
+    return root
+
+
+def command(recipes, out, *extra):
+    return [sys.executable, "-m", "ccdp", "reproduce", "--tasks", "reach2d", "--recipes", str(recipes),
+            "--out", str(out), *extra]
+
+
+def env():
+    return {**os.environ, "OMP_NUM_THREADS": "1", "TQDM_DISABLE": "1"}
+
+
+def run(args, **kw):
+    done = subprocess.run(args, capture_output=True, text=True, env=env(), timeout=600, **kw)
+    return done
+
+
+def interrupt_when(args, path, sig):
+    """Start ``args``; send ``sig`` as soon as ``path`` exists; returns (exit status, output)."""
+    # SIGINT as a terminal's Ctrl-C sends it, even where this test runs in the background (which ignores it)
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env(),
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    while proc.poll() is None and not path.exists():
+        time.sleep(0.02)
+    if proc.poll() is None:
+        proc.send_signal(sig)
+    output, _ = proc.communicate(timeout=600)
+    return proc.returncode, output
+
+
+def files(out, names):
+    return {name: (out / name).read_bytes() for name in names}
+
+
+@pytest.fixture(scope="module")
+def reference(recipes, tmp_path_factory):
+    out = tmp_path_factory.mktemp("reference") / "out"
+    done = run(command(recipes, out))
+    assert done.returncode == 0, done.stdout + done.stderr
+    return out, done.stdout
+
+
+def test_reproduction_writes_the_report_and_shares_the_demos_and_equal_experts(reference):
+    out, stdout = reference
+    for name in (*REPORT, *RESULTS, "success_rate.png", "success_by_attempt.png", "timings.json"):
+        assert (out / name).is_file(), name
+    table = (out / "results.md").read_text()
+    for label in ("| reach2d | DP |", "| reach2d | DP* |", "| reach2d | CCDP |"):
+        assert label in table
+    assert [p.name for p in (out / "reach2d" / "demos").iterdir()] == ["16ep-seed0-H0L1p1"]  # recorded once
+    assert "reach2d/ccdp/seed0: reusing expert 'state' from reach2d/dp/seed0" in stdout
+    assert "reusing expert 'prior'" not in stdout and "reusing expert 'policy'" not in stdout
+
+
+def test_a_shared_expert_equals_the_expert_trained_alone(reference, recipes, tmp_path):
+    """CCDP's state expert, borrowed from DP, and CCDP's results equal a plain `ccdp run` of the CCDP recipe."""
+    out, _ = reference
+    alone = tmp_path / "alone"
+    done = run([sys.executable, "-m", "ccdp", "run", str(recipes / "reach2d" / "ccdp.yaml"), "--out", str(alone)])
+    assert done.returncode == 0, done.stdout + done.stderr
+    shared = torch.load(out / "reach2d/ccdp/seed0/experts/state.pt", weights_only=True)["state_dict"]
+    trained = torch.load(alone / "experts/state.pt", weights_only=True)["state_dict"]
+    assert shared.keys() == trained.keys() and all(torch.equal(shared[k], trained[k]) for k in shared)
+    assert (out / RESULTS[2]).read_bytes() == (alone / "results.json").read_bytes()
+
+
+def test_killed_between_runs_and_inside_training_resumes_to_identical_results(reference, recipes, tmp_path):
+    out, _ = reference
+    resumed = tmp_path / "out"
+    args = command(recipes, resumed)
+    # 1. killed (no chance to clean up) as soon as DP's results are written: between two runs
+    status, _ = interrupt_when(args, resumed / RESULTS[0], signal.SIGKILL)
+    assert status == -signal.SIGKILL
+    assert not (resumed / "results.md").exists()
+    # 2. resumed, then interrupted with Ctrl-C while CCDP's recovery expert trains: at its first in-progress
+    #    checkpoint (step 500 of 1500)
+    ccdp = resumed / "reach2d/ccdp/seed0"
+    status, output = interrupt_when(args, ccdp / "experts/recovery.recovery.partial.pt", signal.SIGINT)
+    assert status == 130, output
+    assert "the same command resumes" in output
+    assert not (ccdp / "TRAINED").exists() and not (ccdp / "results.json").exists()
+    # 3. resumed to the end: DP's run is not redone, the recovery training continues mid-way
+    done = run(args)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "expert 'recovery' (recovery): continuing from step" in done.stdout
+    assert "| reach2d/dp/seed0 |  | · | · |" in done.stdout  # finished before: neither trained nor evaluated
+    assert files(resumed, (*REPORT, *RESULTS)) == files(out, (*REPORT, *RESULTS))
+    # 4. once more: everything is finished, nothing is redone, the same report
+    again = run(args)
+    assert again.returncode == 0 and "reusing" not in again.stdout and "synthesizing" not in again.stdout
+    assert files(resumed, (*REPORT, *RESULTS)) == files(out, (*REPORT, *RESULTS))
+
+
+def test_report_only_redraws_the_report_from_the_json_files(reference, tmp_path, capsys):
+    out, _ = reference
+    before = files(out, REPORT)
+    for name in (*REPORT, "success_rate.png", "success_by_attempt.png"):
+        (out / name).unlink()
+    assert main(["reproduce", "--report-only", "--out", str(out)]) == 0
+    assert files(out, REPORT) == before
+    assert (out / "success_rate.png").is_file() and (out / "success_by_attempt.png").is_file()
+    assert main(["reproduce", "--report-only", "--out", str(tmp_path / "empty")]) == 2
+    assert "holds no results" in capsys.readouterr().err
+
+
+def test_a_run_folder_of_another_recipe_is_refused(reference, recipes, tmp_path, capsys):
+    out, _ = reference
+    changed = tmp_path / "recipes"
+    (changed / "reach2d").mkdir(parents=True)
+    for method in RECIPES:
+        text = (recipes / "reach2d" / f"{method}.yaml").read_text()
+        (changed / "reach2d" / f"{method}.yaml").write_text(text.replace("episodes: 6", "episodes: 5"))
+    before = files(out, RESULTS)
+    assert main(["reproduce", "--tasks", "reach2d", "--recipes", str(changed), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "holds a run of another recipe (eval.episodes" in err and "--overwrite" in err
+    assert files(out, RESULTS) == before
+
+
+def test_videos_are_added_to_a_finished_reproduction(reference, recipes, tmp_path):
+    """--videos on a finished reproduction redoes nothing and records the first test episode of each run."""
+    out = tmp_path / "out"
+    shutil.copytree(reference[0], out)
+    before = files(out, (*REPORT, *RESULTS))
+    done = run(command(recipes, out, "--methods", "ccdp", "--videos"))
+    assert done.returncode == 0, done.stdout + done.stderr
+    video = out / "videos" / "reach2d_ccdp.mp4"
+    assert video.stat().st_size > 1000 and video.read_bytes()[4:8] == b"ftyp"  # an MP4 container
+    assert "| reach2d/ccdp/seed0 |  | · | · |" in done.stdout  # neither trained nor evaluated again
+    assert files(out, RESULTS) == {k: v for k, v in before.items() if k in RESULTS}
