@@ -41,6 +41,8 @@ CONDITION_KEYS = {
     "history": HISTORY,
     "region": REGION,
     "failure": FAILURE_CONDITION,
+    "failure_set": FAILURE_FEATURES,  # the whole memory, for a set-conditioned recovery expert [B, N_max, d_z]
+    "failure_set_mask": FAILURE_MASK,  # ... and which of its slots hold a failure [B, N_max]
 }
 SCENARIO = "scenario"  # nested: an episode's hidden parameters (demonstrations; results JSON "scenarios")
 MODE = "mode"  # long [B]: the demonstrator's mode label (goal, mechanism, primitive)

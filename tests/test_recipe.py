@@ -102,7 +102,9 @@ def test_ccdp_recipe_loads_with_defaults():
     assert recipe.horizon == Horizon(history=0, predict=1, execute=1)
     assert recipe.action_shape == (1, 2)
     # reach2d: observation = position (2); z = the action (L * d_a = 2); no region without a selector
-    assert recipe.condition_shapes() == {"observation": (2,), "failure": (2,)}
+    # failure_set / failure_set_mask: the whole memory (max_failures 32 slots of z), for a set-conditioned expert
+    assert recipe.condition_shapes() == {"observation": (2,), "failure": (2,), "failure_set": (64,),
+                                         "failure_set_mask": (32,)}
     assert recipe.formula() == CCDP_FORMULA
     assert recipe.method == "ccdp"  # default: the file's stem
     assert recipe.train == {"epochs": 5, "steps": None, "batch_size": 1024, "lr": 1.0e-4, "weight_decay": 1.0e-6,

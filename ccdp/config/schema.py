@@ -21,6 +21,8 @@ FAILURE = "failure"  # the condition bound to each recorded failure's key featur
 REGION = "region"  # the DP* region / mode label condition
 OBSERVATION = "observation"
 FAILURE_SET = "failures"  # the set a ``foreach`` term ranges over
+FAILURE_SET_CONDITION = "failure_set"  # the condition bound to the whole failure memory (set experts)
+FAILURE_SET_MASK = "failure_set_mask"  # ... and to which of its slots are filled
 NAME_PATTERN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 MODULE_PATTERN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
 ABSENT = object()  # an option without a default: checked only when given
@@ -58,6 +60,9 @@ RECOVERY = {
     "prior": (ABSENT, name),  # default: the graph's base expert
     "state": (ABSENT, name),  # default: the expert conditioned exactly on [observation]
     "sampler": (ABSENT, mapping),  # sampler drawing the candidate actions; default: the recipe's sampler
+    "set_size": (ABSENT, integer(1)),  # sets of 1 … set_size failures per row (a set-conditioned expert)
+    "sets_per_state": (ABSENT, integer(1)),  # sets drawn per state group (default 8)
+    "slots": (ABSENT, integer(1)),  # rows padded to this many set slots (filled in: failures.max_failures)
 }
 DATA_SOURCES = {"demos": {}, "recovery": RECOVERY}
 TOP_LEVEL_KEYS = ("task", "method", "task_args", "seed", "plugins", "horizon", "demos", "experts", "graph", "failures",

@@ -15,7 +15,7 @@ from ccdp.config.checks import (_describe, first_line, integer, mapping, resolve
                                train_keys_have_effect)
 from ccdp.errors import CCDPError, RecipeError
 
-from ccdp.config.schema import (FAILURE, FAILURE_SET, MODULE_PATTERN, OBSERVATION, REGION, REQUIRED_KEYS,
+from ccdp.config.schema import (FAILURE, FAILURE_SET, FAILURE_SET_CONDITION, FAILURE_SET_MASK, MODULE_PATTERN, OBSERVATION, REGION, REQUIRED_KEYS,
                                 SECTIONS, TOP_LEVEL_KEYS, TRAIN, Recipe, TaskDims, check_section)
 
 from ccdp.config.validate_experts import check_architectures, validate_experts
@@ -117,6 +117,8 @@ def _task_dims(info, out: dict) -> TaskDims:
         raise RecipeError(f"task {info.name!r} has no key feature {feature!r} (known: {', '.join(key_features)})",
                           key="failures.feature")
     conditions[FAILURE] = key_features[feature]
+    slots = int(out["failures"]["max_failures"])  # the whole memory, for a set-conditioned recovery expert
+    conditions[FAILURE_SET_CONDITION], conditions[FAILURE_SET_MASK] = slots * key_features[feature], slots
     if selector is not None and selector["regions"] == "grid":
         conditions[REGION] = math.prod(selector["bins"])
     elif selector is None:
@@ -203,7 +205,27 @@ def _recovery_defaults(experts: dict[str, dict], graph: Any, failures: dict) -> 
                 if source[role] == network:
                     raise RecipeError("an expert cannot synthesize its own training data", key=f"{key}.{role}")
                 needs.setdefault(network, set()).add(experts[source[role]].get("from", source[role]))
+            _check_set_source(network, spec, source, failures, key)
     _check_acyclic(needs)
+
+
+def _check_set_source(network: str, spec: dict, source: dict, failures: dict, key: str) -> None:
+    """A set-conditioned expert (conditions start with ``failure_set``) learns from sets, ``set_size`` ≥ 1,
+    no larger than the memory (``failures.max_failures``), whose size the rows are padded to (``slots``)."""
+    wants_sets = (spec.get("conditions") or [None])[0] == FAILURE_SET_CONDITION
+    if "set_size" not in source:
+        if wants_sets:
+            raise RecipeError("a set-conditioned expert learns from sets of failures: give set_size",
+                              key=f"{key}.set_size")
+        return
+    if not wants_sets:
+        raise RecipeError(f"set_size makes rows for an expert conditioned on {FAILURE_SET_CONDITION!r} first",
+                          key=f"{key}.set_size")
+    if source["set_size"] > failures["max_failures"]:
+        raise RecipeError(f"{source['set_size']} is more than the memory holds (failures.max_failures = "
+                          f"{failures['max_failures']})", key=f"{key}.set_size")
+    source.setdefault("sets_per_state", 8)
+    source["slots"] = failures["max_failures"]
 
 
 def _check_acyclic(needs: dict[str, set[str]]) -> None:

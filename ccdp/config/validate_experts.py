@@ -7,7 +7,7 @@ from collections.abc import Iterable
 from typing import Any
 
 from ccdp.config.checks import _describe, mapping, name, number, sequence, train_keys_have_effect
-from ccdp.config.schema import DATA_SOURCES, FAILURE, REGION, TRAIN, VIEW_KEYS, TaskDims, check_section, data_sources
+from ccdp.config.schema import DATA_SOURCES, FAILURE, FAILURE_SET_CONDITION, REGION, TRAIN, VIEW_KEYS, TaskDims, check_section, data_sources
 from ccdp.errors import RecipeError
 
 
@@ -111,8 +111,9 @@ def _data_source(value: Any, key: str, conditions: list[str]) -> dict:
     source = entry.get("source", "demos")
     if source not in DATA_SOURCES:
         raise RecipeError(f"must be one of {', '.join(DATA_SOURCES)}, got {_describe(source)}", key=f"{key}.source")
-    if source == "recovery" and FAILURE not in conditions:
-        raise RecipeError("a recovery source needs the expert to have a 'failure' condition", key=f"{key}.source")
+    if source == "recovery" and FAILURE not in conditions and FAILURE_SET_CONDITION not in conditions:
+        raise RecipeError(f"a recovery source needs the expert to have a {FAILURE!r} (or {FAILURE_SET_CONDITION!r}) "
+                          "condition", key=f"{key}.source")
     options = check_section({k: v for k, v in entry.items() if k != "source"}, DATA_SOURCES[source], key)
     return {"source": source, **options}
 

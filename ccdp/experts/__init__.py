@@ -1,6 +1,7 @@
 """Experts: conditional denoisers ε_θ(a^k, k, c) as TensorDict modules (DESIGN.md §4).
 
-Built-in types (``type:`` in a recipe): ``mlp`` and ``unet``. User code adds
+Built-in types (``type:`` in a recipe): ``mlp``, ``unet`` and ``set_mlp`` (a set-conditioned recovery
+expert, :mod:`ccdp.experts.set_recovery`). User code adds
 more with :func:`register_expert`.
 """
 
@@ -11,6 +12,7 @@ from ccdp.experts.normalizer import Normalizer
 # Importing the built-ins registers them.
 from ccdp.experts import mlp as _mlp  # noqa: F401,E402
 from ccdp.experts import unet as _unet  # noqa: F401,E402
+from ccdp.experts import set_recovery as _set_recovery  # noqa: F401,E402
 
 __all__ = [
     "Expert",

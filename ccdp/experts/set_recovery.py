@@ -1,0 +1,164 @@
+r"""A set-conditioned recovery expert: one network ε(a | {z_1 … z_N}) for the whole failure memory.
+
+CCDP's paper composition adds one term per recorded failure, Σ_i w_z (ε_z(a | z_i) − ε_prior). Each
+term carves one hole, but their sum is not the ε of "avoid all of them": with many failures the
+holes leak (button pressing at N = 16: 4–6× the product's mass near old failures, README
+"Diagnosis"). The set expert is conditioned on the memory itself, so "avoid every z_i" is learned,
+not assembled — it composes as one term, ``{expert: recovery, weight: w}`` (with
+``{value: 0, after_failure: w}`` so that it stays out until something failed).
+
+Conditions: ``failure_set`` (the memory's key features [N_max, d_z], ``keys.FAILURE_FEATURES``) and
+``failure_set_mask`` (which slots are filled, ``keys.FAILURE_MASK``); a recipe lists
+``conditions: [failure_set]`` (plus ``observation`` if wanted) and the mask is added here.
+
+Network (DeepSets, Zaheer et al. 2017, with max and mean pooling): each filled slot i is encoded
+by φ([z_i, a^k − z_i, emb(k)]) — the offset a^k − z_i in the action-normalized space when the key
+feature is the action chunk (as the MLP's ``offset_from``), so "near z_i" is a function of one
+vector — and the pooled code [max_i φ, mean_i φ, N/N_max] joins the MLP denoiser's conditions.
+Permutation invariant by construction; empty slots never reach the pooling (tested).
+
+Normalization: the elements share one per-dimension range (:class:`SetNormalizer`, fitted on every
+filled and empty slot of the training rows); the mask is mapped {0, 1} → {−1, 1} by a fixed range.
+
+Training data: ``data: {source: recovery, set_size: K}`` synthesizes sets of 1 … K failures per
+state and keeps the actions that are further than δ_z from every member (:mod:`ccdp.recovery`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from ccdp.errors import RecipeError
+from ccdp.experts.base import Expert, check_spec_keys, spec_bool, spec_choice, spec_int, spec_int_list
+from ccdp.experts.embeddings import ACTIVATIONS, TimeEmbedding
+from ccdp.experts.mlp import MLPDenoiser
+from ccdp.experts.normalizer import Normalizer
+from ccdp.experts.registry import register_expert
+
+SET, MASK = "failure_set", "failure_set_mask"
+
+
+class SetNormalizer(Normalizer):
+    """Normalizes a flat set ``[B, N·d]`` element by element with one shared range of width ``d``."""
+
+    def __init__(self, slots: int, element_dim: int):
+        super().__init__(element_dim)
+        self.slots = int(slots)
+
+    def normalize(self, x: torch.Tensor) -> torch.Tensor:
+        return super().normalize(x.reshape(*x.shape[:-1], self.slots, self.dim)).reshape(x.shape)
+
+    def unnormalize(self, x: torch.Tensor) -> torch.Tensor:
+        return super().unnormalize(x.reshape(*x.shape[:-1], self.slots, self.dim)).reshape(x.shape)
+
+
+class MaskNormalizer(Normalizer):
+    """{0, 1} → {−1, 1}, whatever the data: a fixed range that ``fit`` leaves alone."""
+
+    def __init__(self, dim: int):
+        super().__init__(dim)
+        self.low.zero_()
+
+    def fit(self, data: torch.Tensor) -> "MaskNormalizer":
+        return self
+
+
+class SetDenoiser(nn.Module):
+    """ε(a^k, k, set, mask, *others): see the module docstring.
+
+    Args:
+        action_shape: ``(L, D)``; slots: N_max; element_dim: d_z; other_dims: widths of further conditions.
+        hidden: the MLP trunk's layers; set_hidden: φ's width; offset: encode a^k − z_i (needs d_z = L·D).
+    """
+
+    def __init__(self, action_shape, slots: int, element_dim: int, other_dims=(), hidden=(256, 256, 256),
+                 set_hidden: int = 128, time_embed: int = 64, activation: str = "mish", offset: bool = True,
+                 zero_init: bool = False):
+        super().__init__()
+        self.action_shape = tuple(action_shape)
+        self.slots, self.element_dim = int(slots), int(element_dim)
+        width = self.action_shape[0] * self.action_shape[1]
+        self.use_offset = bool(offset)
+        self.offset_from = 0 if self.use_offset else None  # ExpertCore.sync_offset_space maps z into a's space
+        self.register_buffer("offset_scale", torch.ones(width if offset else 0))
+        self.register_buffer("offset_shift", torch.zeros(width if offset else 0))
+        self.time_embedding = TimeEmbedding(time_embed)
+        element_in = element_dim + (width if offset else 0) + time_embed
+        act = ACTIVATIONS[activation]
+        self.phi = nn.Sequential(nn.Linear(element_in, set_hidden), act(), nn.Linear(set_hidden, set_hidden), act(),
+                                 nn.Linear(set_hidden, set_hidden))
+        self.trunk = MLPDenoiser(action_shape, [2 * set_hidden + 1, *other_dims], hidden=hidden,
+                                 time_embed=time_embed, activation=activation, zero_init=zero_init)
+
+    def set_offset_space(self, condition_normalizer, action_normalizer) -> None:
+        """Map z from the set's element range to the action normalizer's (repeated per waypoint)."""
+        if not self.use_offset:
+            return
+        L = self.action_shape[0]
+        lf, hf = condition_normalizer.low, condition_normalizer.high
+        la, ha = action_normalizer.low.repeat(L), action_normalizer.high.repeat(L)
+        with torch.no_grad():
+            scale = (hf - lf) / (ha - la)
+            self.offset_scale.copy_(scale)
+            self.offset_shift.copy_(scale + 2 * (lf - la) / (ha - la) - 1)
+
+    def pooled(self, noisy_action: torch.Tensor, t: torch.Tensor, members: torch.Tensor,
+               mask: torch.Tensor) -> torch.Tensor:
+        """[max_i φ_i, mean_i φ_i, N/N_max] over the filled slots: ``[B, 2·set_hidden + 1]``."""
+        batch = noisy_action.shape[0]
+        z = members.reshape(batch, self.slots, self.element_dim)
+        filled = mask.reshape(batch, self.slots) > 0
+        parts = [z]
+        if self.use_offset:
+            z_action = z * self.offset_scale + self.offset_shift
+            parts.append(noisy_action.reshape(batch, 1, -1) - z_action)
+        parts.append(self.time_embedding(t).unsqueeze(1).expand(batch, self.slots, -1))
+        code = self.phi(torch.cat(parts, dim=-1))  # [B, N, h]
+        count = filled.sum(1, keepdim=True)
+        keep = filled.unsqueeze(-1)
+        largest = code.masked_fill(~keep, -math.inf).amax(1)
+        largest = torch.where(count > 0, largest, torch.zeros_like(largest))
+        mean = (code * keep).sum(1) / count.clamp(min=1)
+        return torch.cat([largest, mean, count.to(code.dtype) / self.slots], dim=-1)
+
+    def forward(self, noisy_action, t, members, mask, *others):
+        return self.trunk(noisy_action, t, self.pooled(noisy_action, t, members, mask), *others)
+
+
+@register_expert("set_mlp")
+def build_set_mlp(spec: dict, action_shape: tuple, condition_shapes: dict) -> Expert:
+    """Recipe keys: ``conditions`` (``failure_set`` first, then e.g. ``observation``), ``hidden``
+    ([256, 256, 256]), ``set_hidden`` (128), ``time_embed`` (64), ``activation`` (mish | silu),
+    ``offset`` (true when the key feature is the action chunk), ``zero_init`` (false; with ``residual``)."""
+    check_spec_keys(spec, ("hidden", "set_hidden", "time_embed", "activation", "offset", "zero_init"),
+                    kind="expert type 'set_mlp'")
+    conditions = [str(c) for c in spec.get("conditions") or []]
+    if not conditions or conditions[0] != SET or MASK in conditions:
+        raise RecipeError(f"a set_mlp expert's conditions start with {SET!r} (the failure memory; its mask is "
+                          f"added), got {conditions}", key="conditions")
+    if spec.get("condition_dropout") or spec.get("nullable"):
+        raise RecipeError("a set_mlp expert takes no null conditions (an empty set is its 'no failure')",
+                          key="condition_dropout")
+    slots = int(condition_shapes[MASK][0])
+    element_dim = math.prod(condition_shapes[SET]) // slots
+    width = action_shape[0] * action_shape[1]
+    offset = spec.get("offset", element_dim == width)
+    if not isinstance(offset, bool):
+        raise RecipeError(f"must be true or false, got {offset!r}", key="offset")
+    if offset and element_dim != width:
+        raise RecipeError(f"offset needs a key feature of L·D = {width} values (the action chunk's), the failure "
+                          f"memory holds {element_dim}", key="offset")
+    others = conditions[1:]
+    net = SetDenoiser(action_shape, slots, element_dim, [math.prod(condition_shapes[c]) for c in others],
+                      hidden=spec_int_list(spec, "hidden", (256, 256, 256)), set_hidden=spec_int(spec, "set_hidden", 128),
+                      time_embed=spec_int(spec, "time_embed", 64),
+                      activation=spec_choice(spec, "activation", "mish", ACTIVATIONS), offset=offset,
+                      zero_init=spec_bool(spec, "zero_init", False))
+    expert = Expert(net, [SET, MASK, *others], condition_shapes=condition_shapes, nullable=False,
+                    action_shape=action_shape)
+    expert.core.normalizers[SET] = SetNormalizer(slots, element_dim)
+    expert.core.normalizers[MASK] = MaskNormalizer(slots)
+    return expert

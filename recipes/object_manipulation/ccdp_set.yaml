@@ -1,0 +1,37 @@
+# CCDP with a set-conditioned recovery expert: after one-arm AND two-arm failed, one network that has seen
+# that set (the sum of two recovery terms reaches push in only 40 % of samples). Otherwise ccdp.yaml.
+task: object_manipulation
+method: ccdp_set
+seed: 0
+horizon: {history: 2, predict: 8, execute: 8}
+demos: {episodes: 300}
+experts:
+  prior: {type: mlp, conditions: [], hidden: [256, 512, 1024]}
+  state: {type: mlp, conditions: [observation], hidden: [256, 512, 1024]}
+  recovery:
+    type: set_mlp          # one network for the whole failure memory (ccdp/experts/set_recovery.py)
+    conditions: [failure_set]
+    hidden: [256, 512, 1024]
+    set_hidden: 64
+    residual: prior
+    zero_init: true
+    train: {steps: 3000}
+    data: {source: recovery, feature: primitive, delta_z: 0.5, delta_x: 0.05,
+           states: 100, actions_per_state: 50, w_s: 0.8, state_noise: 0.01, set_size: 2, sets_per_state: 8}
+graph:
+  base: prior
+  terms:
+    - {expert: state, weight: 1.0}
+    - {expert: recovery, weight: {value: 0.0, after_failure: 1.0}}   # one term, once something failed
+failures: {feature: primitive, delta_z: 0.5, max_failures: 4}
+diffusion: {schedule: cosine, steps: 100}
+sampler: {type: ddim, steps: 10, eta: 0.0}   # DDIM 10: see the README (val-state label shares; 10x cheaper)
+train: {steps: 1500, batch_size: 256, lr: 3.0e-3}
+eval: {episodes: 100, max_attempts: 3, batch_size: 100}
+quick:
+  demos: {episodes: 300}
+  train: {steps: 1500}
+  experts:
+    recovery:
+      train: {steps: 1500}
+      data: {states: 60, actions_per_state: 40}

@@ -1,0 +1,138 @@
+"""The set-conditioned recovery expert (ccdp/experts/set_recovery.py) and its synthesized sets."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from ccdp import keys
+from ccdp.cli import main
+from ccdp.experts import build_expert
+
+SLOTS, D = 4, 2
+SHAPES = {"failure_set": (SLOTS * D,), "failure_set_mask": (SLOTS,), "observation": (3,)}
+
+RECIPE = """\
+task: reach2d
+seed: 0
+horizon: {history: 0, predict: 1, execute: 1}
+experts:
+  prior: {type: mlp, conditions: [], hidden: [32, 32]}
+  state: {type: mlp, conditions: [observation], hidden: [32, 32]}
+  recovery:
+    type: set_mlp
+    conditions: [failure_set]
+    hidden: [32, 32]
+    set_hidden: 16
+    data: {source: recovery, delta_z: 0.3, states: 30, actions_per_state: 8, set_size: 3}
+graph:
+  base: prior
+  terms:
+    - {expert: state, weight: 1.0}
+    - {expert: recovery, weight: {value: 0.0, after_failure: 1.0}}
+failures: {feature: action, delta_z: 0.3, max_failures: 4}
+sampler: {type: ddim, steps: 5}
+train: {steps: 30, batch_size: 64}
+demos: {episodes: 20}
+eval: {episodes: 6, max_attempts: 3}
+"""
+
+
+def set_expert(**extra):
+    torch.manual_seed(0)
+    return build_expert({"type": "set_mlp", "conditions": ["failure_set", "observation"], "hidden": [16, 16],
+                         "set_hidden": 8, **extra}, action_shape=(1, D), condition_shapes=SHAPES)
+
+
+def call(expert, members, mask, obs, a, t):
+    td = TensorDict({keys.NOISY_ACTION: a, keys.TIMESTEP: t, keys.FAILURE_FEATURES: members,
+                     keys.FAILURE_MASK: mask, keys.OBSERVATION: obs}, batch_size=[a.shape[0]])
+    with torch.no_grad():
+        return expert(td)[keys.EPS]
+
+
+def inputs(batch=5):
+    g = torch.Generator().manual_seed(1)
+    members = torch.randn(batch, SLOTS, D, generator=g)
+    mask = torch.tensor([[True, True, True, False]] * batch)
+    return members, mask, torch.randn(batch, 3, generator=g), torch.randn(batch, 1, D, generator=g), \
+        torch.randint(0, 100, (batch,), generator=g)
+
+
+def test_set_expert_is_permutation_invariant():
+    expert = set_expert()
+    members, mask, obs, a, t = inputs()
+    perm = torch.tensor([2, 0, 1, 3])
+    torch.testing.assert_close(call(expert, members, mask, obs, a, t),
+                               call(expert, members[:, perm], mask[:, perm], obs, a, t))
+
+
+def test_empty_slots_do_not_reach_the_output():
+    expert = set_expert()
+    members, mask, obs, a, t = inputs()
+    garbage = members.clone()
+    garbage[:, 3] = 1e3  # an empty slot's content is never read
+    torch.testing.assert_close(call(expert, members, mask, obs, a, t), call(expert, garbage, mask, obs, a, t))
+    empty = torch.zeros_like(mask)
+    assert torch.isfinite(call(expert, members, empty, obs, a, t)).all()  # no failure: still a finite ε
+    assert not torch.allclose(call(expert, members, mask, obs, a, t), call(expert, members, empty, obs, a, t))
+
+
+def test_set_expert_conditions_must_start_with_the_failure_set():
+    from ccdp.errors import RecipeError
+
+    with pytest.raises(RecipeError, match="failure_set"):
+        build_expert({"type": "set_mlp", "conditions": ["observation"]}, action_shape=(1, D), condition_shapes=SHAPES)
+
+
+@pytest.mark.parametrize("edit, key", [
+    (lambda r: r.replace(", set_size: 3}", "}"), "experts.recovery.data.set_size"),
+    (lambda r: r.replace("set_size: 3", "set_size: 5"), "experts.recovery.data.set_size"),
+    (lambda r: r.replace("type: set_mlp\n    conditions: [failure_set]\n    hidden: [32, 32]\n    set_hidden: 16",
+                         "type: mlp\n    conditions: [failure]\n    hidden: [32, 32]"), "experts.recovery.data.set_size"),
+])
+def test_set_recipe_errors_name_the_key(tmp_path, capsys, edit, key):
+    path = tmp_path / "bad.yaml"
+    path.write_text(edit(RECIPE))
+    assert main(["recipe", "check", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f": {key}: " in err[0], err
+
+
+def test_set_recipe_runs_and_its_rows_avoid_every_member(tmp_path):
+    """``ccdp run`` on the README-style recipe; the synthesized rows keep only actions far from the whole set."""
+    path = tmp_path / "set.yaml"
+    path.write_text(RECIPE)
+    out = tmp_path / "run"
+    assert main(["run", str(path), "--out", str(out)]) == 0
+    assert json.loads((out / "results.json").read_text())["episodes"] == 6
+    record = json.loads((out / "recovery" / "recovery.json").read_text())
+    stats = record["sources"][0]
+    assert stats["rows"] > 0 and 1.0 <= stats["mean_set_size"] <= 3.0
+    assert 0.0 <= record["check"]["near_failure_recovery"] <= 1.0
+
+    from ccdp.recovery import feature_normalizer, synthesize_sets
+    from ccdp.run import load_run
+
+    trained = load_run(out)
+    from ccdp.data import load_demos
+
+    demos, _ = load_demos(out / "demos")
+    source = trained.recipe.experts["recovery"]["data"]
+    from ccdp.diffusion import build_sampler, build_schedule
+
+    sampler = build_sampler(trained.recipe.sampler, build_schedule(trained.recipe.diffusion))
+    rows, _ = synthesize_sets(trained.experts, source, demos, feature="action",
+                              action_normalizer=trained.normalizers.action,
+                              observation_normalizer=trained.normalizers.observation, sampler=sampler,
+                              action_shape=trained.recipe.action_shape, generator=torch.Generator().manual_seed(0))
+    norm = feature_normalizer("action", demos, trained.normalizers.action)
+    z_members = norm.normalize(rows[keys.FAILURE_FEATURES])  # [M, slots, d_z]
+    z_action = norm.normalize(trained.normalizers.action.unnormalize(rows["action"]).flatten(1))
+    gap = (z_members - z_action.unsqueeze(1)).square().sum(-1)
+    mask = rows[keys.FAILURE_MASK]
+    assert mask.any(-1).all() and (mask.sum(-1) <= 3).all()
+    assert (gap[mask] > 0.3).all()  # every kept action is further than δ_z from every member of its set
