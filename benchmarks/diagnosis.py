@@ -83,6 +83,7 @@ Deterministic for a seed: every table entry draws from its own generator, seeded
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import json
 import time
@@ -97,6 +98,7 @@ from ccdp import keys
 from ccdp.composers import compose
 from ccdp.data import load_demos
 from ccdp.evaluation import wilson_interval
+from ccdp.recipe import load_recipe
 from ccdp.run import build_policy, load_run
 from ccdp.tasks import make_env, task_info
 
@@ -136,8 +138,10 @@ def sub_graphs(graph: dict) -> tuple[dict, dict]:
 class Probe:
     """The run's experts, sampler and units; draws raw action chunks [M, L, d_a] from a graph."""
 
-    def __init__(self, run_dir: str, demos_dir: str | None, seed: int):
+    def __init__(self, run_dir: str, demos_dir: str | None, seed: int, overrides: tuple[str, ...] = ()):
         self.run = load_run(run_dir)
+        if overrides:  # sampler / weights / corrector of the sampling side only: the trained experts stay
+            self.run = dataclasses.replace(self.run, recipe=load_recipe(self.run.path / "recipe.yaml", overrides))
         self.recipe = self.run.recipe
         self.policy = build_policy(self.run, seed=seed)
         schedule_steps = self.policy.eps.module.num_train_steps
@@ -506,11 +510,14 @@ def main(argv=None) -> None:
     parser.add_argument("--out", default="runs/diag")
     parser.add_argument("--demos", default=None, help="the run's demonstrations (default RUN/demos)")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                        help="recipe overrides of the sampling side (e.g. sampler.corrector.type=smc "
+                             "sampler.corrector.particles=8, graph.terms.2.weight=2.0)")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
 
     t0 = time.time()
-    probe = Probe(args.run, args.demos, args.seed)
+    probe = Probe(args.run, args.demos, args.seed, tuple(args.set))
     task = probe.recipe.task
     if probe.recipe.failures["feature"] != "action":
         parser.error(f"{args.run}: key feature {probe.recipe.failures['feature']!r}; this probe needs 'action'")

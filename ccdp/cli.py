@@ -23,6 +23,7 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
+from ccdp.devices import device_kwargs, resolve_device
 from ccdp.errors import CCDPError
 
 EXIT_BAD_INPUT = 2
@@ -37,6 +38,16 @@ def _add_set(parser: argparse.ArgumentParser) -> None:
 def _add_quick(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true",
                         help="merge the recipe's 'quick' section over it (a small, fast variant)")
+
+
+def _add_device(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--device", default="cpu", metavar="cpu|cuda|cuda:N",
+                        help="where the networks train and sample (default: cpu; the MuJoCo scenes step on the CPU)")
+
+
+def _add_workers(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--workers", default="1", metavar="W",
+                        help="evaluation processes the scenes are spread over (default 1; results do not depend on it)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -71,6 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_quick(train)
     train.add_argument("--demos", metavar="DIR",
                        help="demonstrations to train on (default: RUN/demos, recorded there from the recipe if absent)")
+    _add_device(train)
+    train.add_argument("--logger", default="csv", metavar="csv|tensorboard|wandb|none",
+                       help="TorchRL logger of the training curves beside RUN/train_log.csv (default csv: RUN/logs/)")
     train.set_defaults(handler=cli_train)
 
     evaluate = commands.add_parser("eval", help="seeded evaluation of a trained run",
@@ -86,6 +100,8 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--overwrite", action="store_true", help="replace an existing FILE.json (and --video file)")
     evaluate.add_argument("--video", metavar="FILE.mp4",
                           help="also record the first evaluated episode as an MP4 (needs the [viz] extra)")
+    _add_device(evaluate)
+    _add_workers(evaluate)
     evaluate.set_defaults(handler=cli_eval)
 
     run = commands.add_parser("run", help="demos + train + eval in one go",
@@ -96,6 +112,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", metavar="S", help="override the recipe's seed")
     run.add_argument("--overwrite", action="store_true", help="replace a run already in RUN, whole")
     _add_set(run)
+    _add_device(run)
+    _add_workers(run)
     run.set_defaults(handler=cli_run)
 
     reproduce = commands.add_parser("reproduce", help="the paper's experiments: table and figures",
@@ -103,13 +121,22 @@ def build_parser() -> argparse.ArgumentParser:
                                                 "results.md and the figures into DIR.")
     reproduce.add_argument("--out", required=True, metavar="DIR", help="output folder")
     _add_quick(reproduce)
-    reproduce.add_argument("--tasks", metavar="a,b", help="tasks to run (default: all)")
+    reproduce.add_argument("--tasks", metavar="a,b",
+                           help="tasks to run (default: the paper's five; reach2d only when named)")
     reproduce.add_argument("--methods", default="dp,dp_star,ccdp", metavar="dp,dp_star,ccdp",
-                           help="methods to run (default: dp,dp_star,ccdp)")
+                           help="methods to run: recipe names in recipes/<task>/, e.g. ccdp_paper, ccdp_set "
+                                "(default: dp,dp_star,ccdp)")
     reproduce.add_argument("--seed", default="0", metavar="S", help="seed (default 0)")
     reproduce.add_argument("--train-seeds", metavar="0,1,2", help="training seeds: mean ± std over them")
-    reproduce.add_argument("--overwrite", action="store_true", help="replace runs already trained under DIR")
+    reproduce.add_argument("--overwrite", action="store_true",
+                           help="redo the selected runs from scratch (default: continue, keeping what is finished)")
+    reproduce.add_argument("--videos", action="store_true",
+                           help="also record DIR/videos/<task>_<method>.mp4: the first test episode (the [viz] extra)")
+    reproduce.add_argument("--report-only", action="store_true",
+                           help="only redraw results.md, results.csv and the figures from DIR's results JSON files")
     reproduce.add_argument("--recipes", metavar="DIR", help="recipes folder (default: the repository's recipes/)")
+    _add_device(reproduce)
+    _add_workers(reproduce)
     reproduce.set_defaults(handler=cli_reproduce)
 
     recipe = commands.add_parser("recipe", help="recipe tools ('ccdp recipe check RECIPE')",
@@ -137,6 +164,13 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--after-demo", action="store_true",
                         help="render after the scripted demonstrator executed one chunk")
     render.set_defaults(handler=cli_render)
+
+    plot_train = commands.add_parser("plot-train", help="draw a run's training curves into a PNG",
+                                     description="Draw RUN/train_log.csv: train and validation loss per expert and "
+                                                 "phase, and the validation loss per noise-level bucket.")
+    plot_train.add_argument("run", metavar="RUN", help="run folder written by 'ccdp train'")
+    plot_train.add_argument("--out", metavar="FILE.png", help="picture (default RUN/train_curves.png)")
+    plot_train.set_defaults(handler=cli_plot_train)
     return parser
 
 
@@ -281,36 +315,53 @@ def _recipe_demos(recipe, progress: bool = True):
 
 
 def cli_train(args: argparse.Namespace) -> int:
-    from ccdp.data import load_demos, save_demos
-    from ccdp.recipe import load_recipe
-    from ccdp.training import build_networks, plan_training, replace_whole, train_run, typed_experts
+    from ccdp import distributed
 
     if args.resume and args.overwrite:
         raise CCDPError("--resume and --overwrite: give one of the two")
+    device = distributed.setup(resolve_device(args.device))  # under torchrun: join the process group (DDP)
+    try:
+        return _train(args, device)
+    finally:
+        distributed.shutdown()
+
+
+def _train(args: argparse.Namespace, device) -> int:
+    from ccdp import distributed
+    from ccdp.data import load_demos, save_demos
+    from ccdp.recipe import load_recipe
+    from ccdp.training import build_networks, plan_training, replace_whole, train_run, typed_experts
+    from ccdp.training_log import make_logger
+
+    main_rank = distributed.is_main()  # only rank 0 writes (and talks)
     recipe = load_recipe(args.recipe, overrides=args.set, quick=args.quick)
+    make_logger(args.logger, Path(args.out), check_only=True)
     run = Path(args.out)
     own_demos = args.demos is None
     holds = _check_target(run, "--out", args.overwrite or args.resume, what="a run (pass --resume to continue it)",
                           allow=("demos",))
     recorded = own_demos and not (run / "demos").exists()
     if recorded:  # RUN/demos, recorded from the recipe (as `ccdp run` does); written with the run
-        demos, meta = _recipe_demos(recipe)
+        demos, meta = _recipe_demos(recipe, progress=main_rank)
     else:
         demos, meta = load_demos(run / "demos" if own_demos else Path(args.demos), horizon=recipe.horizon.as_dict(),
                                  task=recipe.task)
     if args.resume:
         plan_training(recipe, run, demos, resume=True, experts=build_networks(recipe))  # refuses before any write
+    distributed.barrier()  # every process has checked RUN before rank 0 writes it
 
     def build(target: Path) -> None:
-        if own_demos and (recorded or target != run):
+        if own_demos and (recorded or target != run) and main_rank:
             save_demos(demos, meta, target / "demos")
-        train_run(recipe, target, demos, resume=args.resume)
+        train_run(recipe, target, demos, resume=args.resume, demos_meta=meta, logger=args.logger,
+                  **device_kwargs(device))
 
-    if holds and args.overwrite:
+    if holds and args.overwrite and main_rank:
         replace_whole(run, build)
     else:
         build(run)
-    print(f"trained {len(typed_experts(recipe))} network(s) -> {run}")
+    if main_rank:
+        print(f"trained {len(typed_experts(recipe))} network(s) -> {run}")
     return 0
 
 
@@ -321,6 +372,7 @@ def cli_eval(args: argparse.Namespace) -> int:
 
     episodes, seed = _int(args.episodes, "--episodes", 1), _int(args.seed, "--seed", 0)
     batch_size = _int(args.batch_size, "--batch-size", 1)
+    workers, device = _int(args.workers, "--workers", 1), resolve_device(args.device)
     if args.split not in ("test", "val"):
         raise CCDPError(f"--split: must be test or val, got {args.split!r}")
     out = Path(args.out)
@@ -333,7 +385,7 @@ def cli_eval(args: argparse.Namespace) -> int:
             raise CCDPError(f"--video {video}: must name a FILE.mp4")
         _check_target(video, "--video", args.overwrite, what="a file")
     run = load_run(args.run)
-    result = evaluate(run, episodes, seed, batch_size=batch_size, split=args.split)
+    result = evaluate(run, episodes, seed, batch_size=batch_size, split=args.split, device=device, workers=workers)
     write_json(result, out)
     print(summary_line(result))
     print(f"-> {out}")
@@ -345,17 +397,31 @@ def cli_eval(args: argparse.Namespace) -> int:
 
 
 def cli_run(args: argparse.Namespace) -> int:
+    from ccdp import distributed
     from ccdp.evaluation import run_recipe, summary_line
     from ccdp.recipe import load_recipe
 
+    if distributed.launched():
+        raise CCDPError("ccdp run: not under torchrun; train with `torchrun ... -m ccdp train`, then `ccdp eval`")
     seed = _int(args.seed, "--seed", 0)
+    workers, device = _int(args.workers, "--workers", 1), resolve_device(args.device)
     overrides = list(args.set) + ([f"seed={seed}"] if seed is not None else [])
     recipe = load_recipe(args.recipe, overrides=overrides, quick=args.quick)
     out = Path(args.out)
     _check_target(out, "--out", args.overwrite, what="a run")
-    result = run_recipe(recipe, out, overwrite=args.overwrite)
+    result = run_recipe(recipe, out, overwrite=args.overwrite, device=device, workers=workers)
     print(summary_line(result))
     print(f"-> {out / 'results.json'}")
+    return 0
+
+
+def cli_plot_train(args: argparse.Namespace) -> int:
+    from ccdp.plot_train import plot_training
+
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        _check_not_run_own(out, "--out")
+    print(f"-> {plot_training(args.run, out)}")
     return 0
 
 
@@ -371,8 +437,18 @@ def cli_reproduce(args: argparse.Namespace) -> int:
     from ccdp.config.checks import cli_int_list
     from ccdp.reproduce import reproduce
 
+    if args.report_only:
+        from ccdp.report import load_results, write_report
+
+        results = load_results(args.out)
+        if not results:
+            raise CCDPError(f"--out {args.out}: holds no results (no {args.out}/<task>/<method>/seed<k>/results.json)")
+        write_report(results, args.out)
+        print(f"-> {Path(args.out) / 'results.md'}")
+        return 0
     seed = _int(args.seed, "--seed", 0)
-    options = {}
+    options = {"device": resolve_device(args.device), "workers": _int(args.workers, "--workers", 1),
+               "videos": args.videos}
     if args.train_seeds is not None:
         options["train_seeds"] = cli_int_list(args.train_seeds, "--train-seeds", minimum=0)
     tasks, methods = _comma_list(args.tasks, "--tasks"), _comma_list(args.methods, "--methods")

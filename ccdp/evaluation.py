@@ -18,21 +18,31 @@ Metrics (the results JSON of DESIGN.md §4):
 - ``implicit_objective_rate``: the share of attempts that respected the task's
   implicit objective (null where the task has none);
 - ``success_by_attempt``: the cumulative success rate after k attempts.
+
+Devices and workers. The policy samples on ``device`` (``cpu``, ``cuda``, ``cuda:N``); the MuJoCo scenes
+always step on the CPU and the collector moves each step's tensordict between them. With ``workers=W > 1``
+the B scenes of a batch are split over W processes by TorchRL's :class:`~torchrl.collectors.MultiSyncCollector`:
+worker w rolls out episodes ``first_w … first_w + B_w - 1`` of the scenario stream with its own env and
+its own copy of the policy (each builds it from the run), and the W batches are concatenated in episode
+order. Since scenario *i* and the policy noise of episode *i* depend on *i* alone, W workers give the
+results of one process, byte for byte (at the same per-process thread count).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
 import numpy as np
 import torch
 from tensordict import TensorDict
-from torchrl.collectors import Collector
+from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.envs import TransformedEnv
 from tqdm.auto import tqdm
 
 from ccdp import keys
+from ccdp.devices import resolve_device
 from ccdp.errors import CCDPError
 from ccdp.experts import Normalizer
 from ccdp.failures import FailureMemory, key_feature
@@ -55,10 +65,18 @@ def make_eval_env(recipe: Recipe, batch_size: int, seed: int, split: str = "test
                                              recipe.failures["max_failures"], records=env.memory_records))
 
 
+def _devices(policy_device: torch.device) -> dict:
+    """A collector's devices when the policy is not on the CPU: the env steps there, frames are stored there."""
+    if policy_device.type == "cpu":
+        return {}
+    return {"policy_device": policy_device, "env_device": torch.device("cpu"), "storing_device": torch.device("cpu")}
+
+
 def collect_episodes(env: TransformedEnv, policy: CCDPPolicy, max_steps: int) -> TensorDict:
-    """``B × max_steps`` frames from a real TorchRL collector -> [B, max_steps]."""
+    """``B × max_steps`` frames from a real TorchRL collector -> [B, max_steps] (on the CPU)."""
     B = env.batch_size[0]
-    collector = Collector(env, policy, frames_per_batch=B * max_steps, total_frames=B * max_steps)
+    collector = Collector(env, policy, frames_per_batch=B * max_steps, total_frames=B * max_steps,
+                          **_devices(policy.device))
     # building the collector runs the policy once on a reset tensordict (to learn its outputs); restart the
     # noise streams so every episode's noise is that of a plain env.rollout
     policy.reseed(policy.seed)
@@ -67,6 +85,38 @@ def collect_episodes(env: TransformedEnv, policy: CCDPPolicy, max_steps: int) ->
     finally:
         collector.shutdown()
     return batch
+
+
+def _worker_policy(run: TrainedRun, seed: int, device: torch.device) -> CCDPPolicy:
+    """A worker's own copy of the run's policy (module level: the collector pickles it into the worker)."""
+    return build_policy(run, seed=seed).to(device)
+
+
+def collect_in_workers(run: TrainedRun, sizes: list[int], start: int, seed: int, split: str, max_steps: int,
+                       device: torch.device) -> TensorDict:
+    """Episodes ``start`` … ``start + sum(sizes) - 1`` over ``len(sizes)`` processes (worker w: ``sizes[w]``
+    consecutive scenes) by a :class:`~torchrl.collectors.MultiSyncCollector` -> [sum(sizes), max_steps]."""
+    firsts = [start + sum(sizes[:w]) for w in range(len(sizes))]
+    envs = [functools.partial(make_eval_env, run.recipe, n, seed=seed, split=split, first_episode=first)
+            for n, first in zip(sizes, firsts)]
+    threads = torch.get_num_threads()  # the collector sets the parent's thread count; given back below
+    collector = MultiSyncCollector(envs, policy_factory=functools.partial(_worker_policy, run, policy_seed(seed, split),
+                                                                          device),
+                                   frames_per_batch=[n * max_steps for n in sizes],
+                                   total_frames=sum(sizes) * max_steps, cat_results=0, use_buffers=True,
+                                   **_devices(device))
+    try:
+        batch = next(iter(collector))
+    finally:
+        collector.shutdown()
+        torch.set_num_threads(threads)
+    return batch.reshape(sum(sizes), max_steps).clone()
+
+
+def split_evenly(n: int, parts: int) -> list[int]:
+    """``n`` scenes over at most ``parts`` workers, the first ones one larger (no empty worker)."""
+    parts = min(parts, n)
+    return [n // parts + (w < n % parts) for w in range(parts)]
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> list[float] | None:
@@ -138,14 +188,19 @@ def policy_seed(seed: int, split: str) -> int:
 
 
 def evaluate(run: TrainedRun | str | Path, episodes: int, seed: int = 0, batch_size: int | None = None,
-             progress: bool = True, split: str = "test") -> dict:
+             progress: bool = True, split: str = "test", device: str | torch.device | None = None,
+             workers: int = 1) -> dict:
     """Roll out episodes 0 … ``episodes``-1 of the ``split`` scenario stream; the results dict of DESIGN.md §4, §8.
 
     Scenario *i* is (task, split, seed, i) and each episode draws its policy noise from its own
-    generator, so the results do not depend on ``batch_size``.
+    generator, so the results do not depend on ``batch_size`` (scenes rolled out at once, split over
+    ``workers`` processes when more than one) nor on ``workers``. The policy samples on ``device``.
     """
     if split not in SPLITS or split == "demo":
         raise CCDPError(f"--split: must be 'test' or 'val', got {split!r}")
+    if int(workers) < 1:
+        raise CCDPError(f"--workers: must be >= 1, got {workers}")
+    device = resolve_device(device)
     run = run if isinstance(run, TrainedRun) else load_run(run)
     recipe = run.recipe
     info = task_info(recipe.task)
@@ -155,14 +210,18 @@ def evaluate(run: TrainedRun | str | Path, episodes: int, seed: int = 0, batch_s
     z_normalizer = run.normalizers.key_feature
     if task_info(recipe.task).key_feature_dims(recipe.horizon.predict).get(feature) != z_normalizer.low.shape[-1]:
         z_normalizer = None
-    policy = build_policy(run, seed=policy_seed(seed, split))
+    policy = build_policy(run, seed=policy_seed(seed, split)).to(device) if workers == 1 else None
     parts, scenarios = [], []
     bar = tqdm(total=episodes, desc=f"eval {recipe.task} ({split})", unit="ep", disable=None if progress else True)
     for start in range(0, episodes, B):
         n = min(B, episodes - start)
         env = make_eval_env(recipe, n, seed=seed, split=split, first_episode=start)
-        policy.reseed(policy_seed(seed, split))
-        batch = collect_episodes(env, policy, max_steps)
+        if policy is not None:
+            policy.reseed(policy_seed(seed, split))
+            batch = collect_episodes(env, policy, max_steps)
+        else:
+            batch = collect_in_workers(run, split_evenly(n, workers), start, seed, split, max_steps, device)
+            env.reset()  # the scenarios of this block, for the results' record (the workers' envs hold theirs)
         parts.append(episode_metrics(batch, float(recipe.failures["delta_z"]), z_normalizer, feature,
                                      implicit_scope=info.cls.implicit_scope))
         log = env.base_env.scenario_log
@@ -230,22 +289,27 @@ def check_fresh(out: Path) -> None:
 
 
 def run_recipe(recipe: Recipe, out: str | Path, *, seed: int | None = None, progress: bool = True,
-               overwrite: bool = False) -> dict:
+               overwrite: bool = False, device: str | torch.device | None = None, workers: int = 1) -> dict:
     """demos + train + eval (test split) in one go; writes RUN/demos, the trained run and RUN/results.json.
 
+    Training and the policy's sampling run on ``device``; the evaluation's scenes over ``workers`` processes.
     A finished run at ``out`` is refused unless ``overwrite``; then the new run is built in a sibling
     folder and renamed over the old one whole (nothing of the old run survives, nothing is lost if it fails).
     """
     from ccdp.run import replace_whole
 
     out = Path(out)
+    device = resolve_device(device)
+    if int(workers) < 1:
+        raise CCDPError(f"--workers: must be >= 1, got {workers}")
     if not overwrite:
         check_fresh(out)
-    build = lambda target: _run_into(recipe, Path(target), recipe.seed if seed is None else seed, progress)  # noqa: E731
+    seed = recipe.seed if seed is None else seed
+    build = lambda target: _run_into(recipe, Path(target), seed, progress, device, int(workers))  # noqa: E731
     return replace_whole(out, build) if overwrite and out.exists() else build(out)
 
 
-def _run_into(recipe: Recipe, out: Path, seed: int, progress: bool) -> dict:
+def _run_into(recipe: Recipe, out: Path, seed: int, progress: bool, device: torch.device, workers: int) -> dict:
     from ccdp.data import record_demos, save_demos
     from ccdp.training import train_run
 
@@ -253,7 +317,7 @@ def _run_into(recipe: Recipe, out: Path, seed: int, progress: bool) -> dict:
     demos, meta = record_demos(recipe.task, int(recipe.demos["episodes"]), seed, history=h.history,
                                predict=h.predict, execute=h.execute, progress=progress)
     save_demos(demos, meta, out / "demos")
-    train_run(recipe, out, demos, progress=progress)
-    result = evaluate(out, int(recipe.eval["episodes"]), seed, progress=progress)
+    train_run(recipe, out, demos, progress=progress, demos_meta=meta, device=device)
+    result = evaluate(out, int(recipe.eval["episodes"]), seed, progress=progress, device=device, workers=workers)
     write_json(result, out / "results.json")
     return result

@@ -1,5 +1,5 @@
-"""A run directory: its layout, its checkpoints (saved atomically, loaded with ``weights_only=True``) and
-what ``--resume`` keeps of it.
+"""A run directory: its layout, its checkpoints (saved atomically, loaded with ``weights_only=True``), what a
+training writes into it and how a finished run is loaded.
 
 Layout::
 
@@ -11,17 +11,17 @@ Layout::
     RUN/experts/NAME.demos.pt           a multi-source network after its demonstrations phase
     RUN/recovery/NAME.json   recovery-dataset statistics and the hole check
     RUN/regions.json         DP*: the demonstrated share of every region
-    RUN/train_log.csv        expert, step, loss, lr
+    RUN/train_log.csv        expert, phase, step, loss, lr, grad_norm, val_loss, val_loss_t0..4 (ccdp.training_log)
+    RUN/logs/                the TorchRL logger's files (``--logger csv``: logs/train/scalars/EXPERT/PHASE/*.csv)
     RUN/TRAINED              written last: the run is complete
     RUN/results.json         written by ``ccdp run``
 
-Every expert checkpoint records what its weights follow from (:func:`expert_record`); resuming keeps an
-expert only when the recipe reproduces that record (:func:`plan_training`).
+Every expert checkpoint records what its weights follow from; resuming keeps an expert only when the recipe
+reproduces that record (:mod:`ccdp.training_plan`).
 """
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import json
 import os
@@ -36,12 +36,12 @@ import yaml
 from tensordict import TensorDict
 
 from ccdp import keys
-from ccdp.diffusion import build_schedule, without_corrector
+from ccdp.diffusion import build_schedule
 from ccdp.errors import CheckpointError
 from ccdp.experts import Expert, ExpertView, Normalizer, build_expert
-from ccdp.experts.checkpoint import (CHECKPOINT_FORMAT, atomic_save, check_schedule, first_difference, plain,
+from ccdp.experts.checkpoint import (CHECKPOINT_FORMAT, atomic_save, check_schedule, plain,
                                      safe_load, tensor_crc, versions, write_json)
-from ccdp.recipe import Recipe, data_sources, load_recipe
+from ccdp.recipe import Recipe, load_recipe
 from ccdp.recovery import feature_normalizer
 from ccdp.composers import compose
 from ccdp.diffusion import build_sampler
@@ -51,8 +51,8 @@ from ccdp.regions import RegionSelector, num_regions
 from ccdp.tasks import task_info
 
 #: what a run directory holds besides its demonstrations (a fresh training starts without any of them)
-RUN_FILES = ("recipe.yaml", "source.txt", "normalizers.pt", "experts", "recovery", "train_log.csv", "TRAINED",
-             "regions.json", "results.json")
+RUN_FILES = ("recipe.yaml", "source.txt", "normalizers.pt", "experts", "recovery", "train_log.csv", "logs", "TRAINED",
+             "regions.json", "train_curves.png", "results.json")
 #: what nothing outside the run writes over (``ccdp eval --out RUN/results.json`` is fine)
 RUN_OWN = tuple(f for f in RUN_FILES if f != "results.json") + ("demos",)
 
@@ -114,22 +114,6 @@ def stage_path(run: Path, name: str) -> Path:
     """A multi-source network after its first phase (the demonstrations): the data of its second phase are
     synthesized from it, so a resumed second phase needs it."""
     return run / "experts" / f"{name}.demos.pt"
-
-
-def expert_record(recipe: Recipe, name: str, normalizers: "Normalizers", demos_crc: int) -> dict:
-    """What a network's weights follow from: --resume keeps a checkpoint only when this is unchanged."""
-    spec = recipe.experts[name]
-    record = {"task": recipe.task, "horizon": recipe.horizon.as_dict(), "spec": spec,
-              "train": recipe.train_for(name), "seed": expert_seed(train_seed_of(recipe), name),
-              "init_seed": expert_seed(train_seed_of(recipe), name + "/init"), "diffusion": recipe.diffusion,
-              "normalizers": tensor_crc(*normalizers.state_dict().values()), "demos": demos_crc}
-    if any(s["source"] == "recovery" for s in data_sources(spec)):
-        synthesis = [s.get("sampler") for s in data_sources(spec) if s["source"] == "recovery"]
-        record["synthesis"] = {"sampler": without_corrector(next(filter(None, synthesis), recipe.sampler)),
-                               "failures": recipe.failures["feature"]}
-    if "region" in spec.get("conditions", []):
-        record["selector"] = recipe.selector
-    return plain(record)
 
 
 def save_expert(run: Path, name: str, expert: Expert, spec: dict, *, record: dict | None = None,
@@ -204,92 +188,45 @@ def save_region_frequencies(run: Path, regions: torch.Tensor) -> None:
                run / "regions.json")
 
 
-# ------------------------------------------------------------------ what --resume keeps
-def _dependencies(recipe: Recipe, name: str) -> set[str]:
-    """The other networks whose weights this network's training depends on (synthesis, residual base)."""
-    spec = recipe.experts[name]
-    deps = {recipe.network_of(s[role]) for s in data_sources(spec) if s["source"] == "recovery"
-            for role in ("prior", "state") if s.get(role)}
-    if "residual" in spec:
-        deps.add(spec["residual"])
-    deps.discard(name)
-    return deps
+# ------------------------------------------------------------------ writing a training into the run
+def start_training(run: Path, recipe: Recipe, *, resume: bool) -> None:
+    """Open ``run`` for a training: not finished any more; without ``resume`` its own files are removed (not
+    RUN/demos); the resolved recipe and where it came from are saved."""
+    run.mkdir(parents=True, exist_ok=True)
+    (run / "TRAINED").unlink(missing_ok=True)
+    if not resume:
+        clear_run(run)
+    own_recipe = recipe.source is not None and Path(recipe.source).resolve() == (run / "recipe.yaml").resolve()
+    recipe.save(run / "recipe.yaml")
+    if recipe.source is not None and not (own_recipe and (run / "source.txt").exists()):
+        (run / "source.txt").write_text(str(recipe.source) + "\n")  # where the recipe came from, for the results
 
 
-def plan_training(recipe: Recipe, run: Path, demos: TensorDict, resume: bool,
-                  experts: dict[str, Expert] | None = None) -> dict:
-    """Everything ``train_run`` decides before its first write: the normalizers, which experts are kept (and
-    why the others are retrained), which in-progress checkpoints continue. Raises on what it refuses.
+def drop_in_progress(run: Path, name: str) -> None:
+    """Remove a network's in-progress checkpoints and first stage: it is finished."""
+    for stale in (partial_path(run, name, "demos"), partial_path(run, name, "recovery"), stage_path(run, name)):
+        stale.unlink(missing_ok=True)
 
-    ``experts`` (untrained, from ``build_networks``): the kept checkpoints are tried on copies of them, so that
-    weights that do not fit the network the recipe builds (a plugin's code changed) are retrained, not
-    found out after the run was half rewritten."""
-    run = Path(run)
-    demos_crc = demos_fingerprint(demos)
-    notes: list[str] = []
-    normalizers = None
-    if resume and (run / "recipe.yaml").is_file():
-        try:
-            stored = yaml.safe_load((run / "recipe.yaml").read_text()) or {}
-        except yaml.YAMLError as err:
-            raise CheckpointError(f"{run / 'recipe.yaml'}: unreadable ({type(err).__name__})") from None
-        for key, asked in (("task", recipe.task), ("horizon", recipe.horizon.as_dict())):
-            if stored.get(key) != asked:
-                raise CheckpointError(f"{run / 'recipe.yaml'}: --resume: the run has {key} {stored.get(key)}, the "
-                                      f"recipe asks for {asked}; train into another --out (or pass --overwrite)")
-    if resume and (run / "normalizers.pt").exists():
-        state = safe_load(run / "normalizers.pt")
-        if state.get("demos") in (None, demos_crc):
-            normalizers = load_normalizers(run, recipe, state)
-        else:
-            notes.append("the demonstrations changed: normalizers refitted, every expert retrained")
-    if normalizers is None:
-        normalizers = Normalizers.fit(demos, normalized_feature(recipe), task_info(recipe.task).action_bounds,
-                                      task=recipe.task)
-    records = {n: expert_record(recipe, n, normalizers, demos_crc) for n in typed_experts(recipe)}
-    keep: dict[str, bool] = {}
-    for name, record in records.items():
-        path = expert_path(run, name)
-        if not (resume and path.exists()):
-            keep[name] = False
-            continue
-        ckpt = safe_load(path)  # a corrupt checkpoint is refused, not silently replaced
-        stored = ckpt.get("record")
-        if stored is None:  # before records: compare the spec alone
-            stored, record = {"spec": ckpt.get("spec")}, {"spec": plain(recipe.experts[name])}
-        diff = first_difference(stored, record)
-        keep[name] = diff is None
-        if diff is not None:
-            notes.append(f"expert '{name}' changed ({diff}): retraining it")
-    for name in [n for n, kept in keep.items() if kept and experts is not None]:
-        try:
-            load_expert_weights(run, name, copy.deepcopy(experts[name]), recipe.diffusion)  # a trial: no side effect
-        except CheckpointError as err:
-            keep[name] = False
-            notes.append(f"expert '{name}' does not load into the recipe's network ({err}): retraining it")
-    changed = True
-    while changed:  # retrain what was trained on (or over) a retrained network
-        changed = False
-        for name in records:
-            stale = [d for d in sorted(_dependencies(recipe, name)) if not keep.get(d, True)]
-            if keep[name] and stale:
-                keep[name], changed = False, True
-                notes.append(f"expert '{name}' depends on retrained '{stale[0]}': retraining it")
-    partials = {}
-    for name, record in records.items():
-        for phase in ("demos", "recovery"):
-            path = partial_path(run, name, phase)
-            if resume and not keep[name] and path.exists():
-                ckpt = safe_load(path)
-                if ckpt.get("record") == record and ckpt.get("train_state"):
-                    partials[(name, phase)] = ckpt["train_state"]
-                    notes.append(f"expert '{name}' ({phase}): continuing from step {ckpt['train_state']['step']}")
-        if resume and not keep[name] and stage_path(run, name).exists():
-            ckpt = safe_load(stage_path(run, name))
-            if ckpt.get("record") == record:
-                partials[(name, "stage")] = True
-    return {"normalizers": normalizers, "records": records, "keep": keep, "partials": partials, "notes": notes,
-            "demos": demos_crc}
+
+def recovery_path(run: Path, name: str) -> Path:
+    return run / "recovery" / f"{name}.json"
+
+
+def save_recovery_stats(run: Path, name: str, stats: list[dict]) -> None:
+    """``RUN/recovery/NAME.json``: the statistics of every recovery source synthesized for ``name``."""
+    write_json({"sources": stats}, recovery_path(run, name))
+
+
+def save_hole_check(run: Path, name: str, check: dict) -> None:
+    """Add the hole check (how much the trained recovery expert avoids its failure) to RUN/recovery/NAME.json."""
+    path = recovery_path(run, name)
+    record = json.loads(path.read_text()) if path.exists() else {}
+    record["check"] = check
+    write_json(record, path)
+
+
+def mark_trained(run: Path) -> None:
+    (run / "TRAINED").write_text("ok\n")
 
 
 def clear_run(run: Path) -> None:
@@ -333,10 +270,9 @@ def build_networks(recipe: Recipe, train_seed: int | None = None) -> dict[str, E
     shapes = recipe.condition_shapes()
     experts: dict[str, Expert] = {}
     for name, spec in typed_experts(recipe).items():
-        conds = {c: shapes[c] for c in spec.get("conditions", [])}
-        with torch.random.fork_rng(devices=[]):
+        with torch.random.fork_rng(devices=[]):  # every shape the recipe provides, as recipe checking does
             torch.manual_seed(expert_seed(seed, name + "/init"))
-            experts[name] = build_expert(spec, action_shape=recipe.action_shape, condition_shapes=conds, name=name)
+            experts[name] = build_expert(spec, action_shape=recipe.action_shape, condition_shapes=shapes, name=name)
     for name, spec in recipe.experts.items():
         if "from" in spec:
             experts[name] = ExpertView(experts[spec["from"]], conditions=list(spec.get("conditions", [])), name=name)
@@ -355,7 +291,9 @@ class TrainedRun:
     normalizers: Normalizers
 
 
-def load_run(path: str | Path) -> TrainedRun:
+def load_run(path: str | Path, device: str | torch.device | None = None) -> TrainedRun:
+    """A finished run; its experts and normalizers on ``device`` (default: the CPU). Checkpoints are read onto the
+    CPU (``map_location``) whatever device they were trained on, then moved."""
     path = Path(path)
     if not (path / "recipe.yaml").is_file():
         raise CheckpointError(f"{path}: not a ccdp run directory (no recipe.yaml); train one with `ccdp train`")
@@ -365,7 +303,12 @@ def load_run(path: str | Path) -> TrainedRun:
     experts = build_networks(recipe)
     for name in typed_experts(recipe):
         load_expert_weights(path, name, experts[name])
-    return TrainedRun(path, recipe, experts, load_normalizers(path, recipe))
+    normalizers = load_normalizers(path, recipe)
+    if device is not None:
+        for expert in experts.values():
+            expert.to(device)
+        normalizers.to(device)
+    return TrainedRun(path, recipe, experts, normalizers)
 
 
 def failure_feature_dim(recipe: Recipe) -> int:

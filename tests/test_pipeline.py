@@ -221,7 +221,9 @@ def test_reproduce_writes_table_and_figures(tmp_path):
                                                                                     in table), table
     assert (out / "results.csv").read_text().startswith("task,method,train_seed,split,episodes")
     assert (out / "success_rate.png").read_bytes()[:4] == b"\x89PNG"
-    assert main(args + ["--train-seeds", "0,1"]) == 2  # refuses to retrain over finished runs
+    before = (out / "results.md").read_bytes()
+    assert main(args + ["--train-seeds", "0,1"]) == 0  # a second call keeps the finished runs (resumable)
+    assert (out / "results.md").read_bytes() == before
 
 
 def test_deployment_api_as_the_readme_shows(trained_dp):

@@ -16,6 +16,7 @@ recovery expert ε_z (only ``failure`` present) — so that the differences
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -25,6 +26,7 @@ from torch import nn
 
 from ccdp import keys
 from ccdp.errors import RecipeError
+from ccdp.experts.memo import TensorMemo, memo_usable
 from ccdp.experts.normalizer import Normalizer
 from ccdp.experts.spec import (  # noqa: F401  (re-exported: factories import them from here too)
     COMMON_SPEC_KEYS,
@@ -74,6 +76,7 @@ class ExpertCore(nn.Module):
         self.normalizers = nn.ModuleDict({c: Normalizer(d) for c, d in self.condition_dims.items()})
         self.action_shape = tuple(int(s) for s in action_shape) if action_shape else None
         self.action_normalizer = Normalizer(self.action_shape[-1]) if self.action_shape else None
+        self.condition_memo = TensorMemo(size=64)  # see net_condition
 
     def complete(self, condition_shapes: Mapping[str, Any], action_shape: Sequence[int]) -> None:
         """Fill in what a plain ``Expert(net, conditions=[...])`` (the README's plugin factory) leaves out:
@@ -105,6 +108,23 @@ class ExpertCore(nn.Module):
         condition = self.conditions[index]
         if condition in self.normalizers:
             self.net.set_offset_space(self.normalizers[condition], self.action_normalizer)
+
+    def net_condition(self, name: str, value, drop, batch: int, like: torch.Tensor, expert_name: str | None):
+        """:meth:`condition_input`, kept while sampling: the conditions are the same tensors at every
+        denoising step of a chunk, so under ``torch.no_grad`` the normalized input of a condition
+        tensor is computed once and reused while that tensor and its normalizer are unchanged (same
+        object, version and storage; :class:`~ccdp.experts.memo.TensorMemo`). A new chunk brings new
+        condition tensors (the policy builds them per call), and an in-place write to one is seen."""
+        if value is None or drop is not None or not memo_usable(value):
+            return self.condition_input(name, value, drop, batch, like, expert_name)
+        normalizer = self.normalizers[name] if name in self.normalizers else None
+        depends = (value,) if normalizer is None else (value, normalizer.low, normalizer.high)
+        key = (name, id(value), batch, like.dtype, like.device)
+        out = self.condition_memo.get(key, depends)
+        if out is None:
+            out = self.condition_input(name, value, drop, batch, like, expert_name)
+            self.condition_memo.put(key, depends, out)
+        return out
 
     def condition_input(
         self,
@@ -154,6 +174,25 @@ class ExpertCore(nn.Module):
             raise ValueError(f"a residual base needs conditions {missing} this expert lacks")
         self.__dict__["_residual_base"] = base
 
+    def _apply(self, fn, recurse: bool = True):
+        """``.to(device)`` / ``.double()`` also reach the residual base (outside the module tree): the base and
+        the expert that corrects it always share a device. The base is shared, so it moves for its own expert too."""
+        super()._apply(fn, recurse)
+        base = self.residual_base
+        if base is not None:
+            base._apply(fn, recurse)
+        return self
+
+    def __deepcopy__(self, memo):
+        """A deep copy (an EMA copy, a trial load) keeps the frozen residual base by reference, not a copy of it."""
+        base = self.residual_base
+        if base is not None:
+            memo.setdefault(id(base), base)
+        copied = self.__class__.__new__(self.__class__)
+        memo[id(self)] = copied
+        copied.__dict__.update({k: copy.deepcopy(v, memo) for k, v in self.__dict__.items()})
+        return copied
+
     def predict(
         self,
         noisy_action: torch.Tensor,
@@ -166,16 +205,20 @@ class ExpertCore(nn.Module):
         null_mask = null_mask or {}
         batch_shape = noisy_action.shape[:-2]
         batch = batch_shape.numel()
-        action = noisy_action.reshape(batch, *noisy_action.shape[-2:])
-        t = torch.as_tensor(t, device=action.device)
-        if t.numel() == 1:
+        # (no-op reshapes skipped: at batch 1 a view costs as much as an add)
+        action = noisy_action if noisy_action.dim() == 3 else noisy_action.reshape(batch, *noisy_action.shape[-2:])
+        if type(t) is not torch.Tensor or t.device != action.device:
+            t = torch.as_tensor(t, device=action.device)
+        if t.shape == (batch,):
+            pass
+        elif t.numel() == 1:
             t = t.reshape(1).expand(batch)
         elif t.numel() == batch:
             t = t.reshape(batch)
         else:
             raise ValueError(f"timestep of shape {tuple(t.shape)} for a batch of shape {tuple(batch_shape)}")
         inputs = [
-            self.condition_input(c, conditions.get(c), null_mask.get(c), batch, action, expert_name)
+            self.net_condition(c, conditions.get(c), null_mask.get(c), batch, action, expert_name)
             for c in self.conditions
         ]
         eps = self.net(action, t, *inputs)
@@ -189,7 +232,7 @@ class ExpertCore(nn.Module):
             with torch.no_grad():  # the base is frozen
                 base_eps = base.predict(action, t, {c: conditions.get(c) for c in base.conditions})
             eps = eps + base_eps
-        return eps.reshape(noisy_action.shape)
+        return eps if action is noisy_action else eps.reshape(noisy_action.shape)
 
 
 class _ExpertForward(nn.Module):

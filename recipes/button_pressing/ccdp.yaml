@@ -1,3 +1,5 @@
+# Chosen on the val split (README, issue 10): no variant tried (SMC, Langevin, DDIM, w_z, w_s, recovery δ_z)
+# beat this plain composition beyond its interval, so it stays the paper's; ccdp_paper.yaml is the same recipe.
 # CCDP on button_pressing (paper §V-B): ε̂ = prior + w_s·(state − prior) + Σ_failures w_z·(recovery(z_i) − prior).
 # Key feature z = the action (the pressed target). The recovery expert learns, from data synthesized
 # with prior + w_s·(state − prior) (§IV-C), to sample targets further than δ_z from a failed one.

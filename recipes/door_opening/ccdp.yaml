@@ -1,3 +1,5 @@
+# Chosen on the val split (README, issue 10): no variant tried (SMC, Langevin, DDIM, w_z, w_s, recovery δ_z)
+# beat this plain composition beyond its interval, so it stays the paper's; ccdp_paper.yaml is the same recipe.
 # CCDP on door_opening (paper eq. 5):
 #   ε̂ = prior + w_s·(state − prior) + w_h·(history − prior) + Σ_failures w_z·(recovery(z_i) − prior)
 # with w_h = 1 before the first failure and 0 after it (§IV-B: do not follow a failed history).

@@ -1,3 +1,5 @@
+# Chosen on the val split (README, issue 10): no variant tried (SMC, Langevin, DDIM, w_z, w_s, recovery δ_z)
+# beat this plain composition beyond its interval, so it stays the paper's; ccdp_paper.yaml is the same recipe.
 # CCDP on reach2d: ε̂ = prior + w_s·(state − prior) + Σ_failures w_z·(recovery(z_i) − prior).
 # The recovery expert learns, from data synthesized with prior + w_s·(state − prior), to sample
 # actions whose key feature (the action) is further than δ_z from a failed one.
