@@ -1,5 +1,7 @@
-# Chosen on the val split (README, issue 10): no variant tried (SMC, Langevin, DDIM, w_z, w_s, recovery δ_z)
-# beat this plain composition beyond its interval, so it stays the paper's; ccdp_paper.yaml is the same recipe.
+# Default CCDP recipe, chosen on the val split (README, issue 10): the composition of the paper with ONE
+# set-conditioned recovery term ε_recovery(a | {z_1 … z_N}) (ccdp/experts/set_recovery.py) instead of one
+# term per failure. The paper's plain composition is ccdp_paper.yaml; ccdp_set.yaml is this recipe under
+# the method name ccdp_set.
 # CCDP on door_opening (paper eq. 5):
 #   ε̂ = prior + w_s·(state − prior) + w_h·(history − prior) + Σ_failures w_z·(recovery(z_i) − prior)
 # with w_h = 1 before the first failure and 0 after it (§IV-B: do not follow a failed history).
@@ -15,20 +17,21 @@ experts:
   state: {type: mlp, conditions: [observation], hidden: [256, 512, 1024]}
   history: {type: mlp, conditions: [history], hidden: [256, 512, 1024]}
   recovery:
-    type: mlp
-    conditions: [failure]
+    type: set_mlp       # one network for the whole failure memory (ccdp/experts/set_recovery.py)
+    conditions: [failure_set]
     hidden: [256, 512, 1024]
-    residual: prior     # ε_recovery = ε_prior (frozen) + Δ: the composed difference is Δ alone
-    zero_init: true     # Δ starts at 0
+    set_hidden: 128
+    residual: prior
+    zero_init: true
     train: {steps: 4000}
     data: {source: recovery, feature: action, delta_z: 0.3, delta_x: 0.05,
-           states: 100, actions_per_state: 50, w_s: 0.8, state_noise: 0.01}
+           states: 100, actions_per_state: 50, w_s: 0.8, state_noise: 0.01, set_size: 4, sets_per_state: 8}
 graph:
   base: prior
   terms:
     - {expert: state, weight: 1.0}
     - {expert: history, weight: {value: 1.0, after_failure: 0.0}}
-    - {expert: recovery, foreach: failures, weight: 1.0}
+    - {expert: recovery, weight: {value: 0.0, after_failure: 1.0}}   # one term, once something failed
 failures: {feature: action, delta_z: 0.3, max_failures: 8}
 diffusion: {schedule: cosine, steps: 100}
 sampler: {type: ddpm}

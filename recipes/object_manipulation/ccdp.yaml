@@ -1,10 +1,7 @@
-# CCDP on object_manipulation: ε̂ = prior + w_s·(state − prior) + Σ_failures w_z·(recovery(z_i) − prior)
-# Key feature z = the executed primitive (one-hot); synthesized chunks are labelled by the task's own
-# classifier (ObjectManipulation.classify_primitive). The recovery expert learns to sample another
-# primitive than z^f, keeping the demonstrated frequencies among the others (so the order survives).
-# p = 8 (see dp.yaml). No history term: with p = 8 every attempt starts at the rest state with the
-# history at rest (the env restarts it after a failure), so h is constant in every demonstration and a
-# history expert only repeats the state expert (the paper's w_h after a failure is 0 anyway).
+# Default CCDP recipe, chosen on the val split (README, issue 10): the composition of the paper with ONE
+# set-conditioned recovery term ε_recovery(a | {z_1 … z_N}) (ccdp/experts/set_recovery.py) instead of one
+# term per failure. The paper's plain composition is ccdp_paper.yaml; ccdp_set.yaml is this recipe under
+# the method name ccdp_set.
 task: object_manipulation
 method: ccdp
 seed: 0
@@ -14,19 +11,20 @@ experts:
   prior: {type: mlp, conditions: [], hidden: [256, 512, 1024]}
   state: {type: mlp, conditions: [observation], hidden: [256, 512, 1024]}
   recovery:
-    type: mlp
-    conditions: [failure]
+    type: set_mlp          # one network for the whole failure memory (ccdp/experts/set_recovery.py)
+    conditions: [failure_set]
     hidden: [256, 512, 1024]
+    set_hidden: 64
     residual: prior
     zero_init: true
     train: {steps: 3000}
     data: {source: recovery, feature: primitive, delta_z: 0.5, delta_x: 0.05,
-           states: 100, actions_per_state: 50, w_s: 0.8, state_noise: 0.01}
+           states: 100, actions_per_state: 50, w_s: 0.8, state_noise: 0.01, set_size: 2, sets_per_state: 8}
 graph:
   base: prior
   terms:
     - {expert: state, weight: 1.0}
-    - {expert: recovery, foreach: failures, weight: 1.0}
+    - {expert: recovery, weight: {value: 0.0, after_failure: 1.0}}   # one term, once something failed
 failures: {feature: primitive, delta_z: 0.5, max_failures: 4}
 diffusion: {schedule: cosine, steps: 100}
 sampler: {type: ddim, steps: 10, eta: 0.0}   # DDIM 10: see the README (val-state label shares; 10x cheaper)
