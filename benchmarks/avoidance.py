@@ -53,7 +53,7 @@ from ccdp import keys
 from ccdp.data import load_demos, record_demos, save_demos
 from ccdp.evaluation import collect_episodes, episode_metrics, make_eval_env, policy_seed
 from ccdp.run import build_policy, load_run
-from ccdp.training import write_json
+from ccdp.experts.checkpoint import write_json
 from ccdp.recipe import load_recipe
 from ccdp.tasks import task_info
 from ccdp.training import Normalizers, train_run

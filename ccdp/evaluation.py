@@ -51,7 +51,8 @@ from ccdp.recipe import Recipe
 from ccdp.run import TrainedRun, build_policy, failure_feature_dim, load_run
 from ccdp.tasks import make_env, task_info
 from ccdp.tasks.base import SPLITS
-from ccdp.training import normalized_feature, write_json
+from ccdp.experts.checkpoint import write_json
+from ccdp.run import normalized_feature
 
 
 def make_eval_env(recipe: Recipe, batch_size: int, seed: int, split: str = "test",
