@@ -38,6 +38,18 @@ from ccdp.experts.embeddings import ACTIVATIONS, FiLM, TimeEmbedding
 CONDITIONING = ("concat", "film")
 
 
+def set_offset_map(net: nn.Module, condition_normalizer, action_normalizer) -> None:
+    """Fill ``net.offset_scale`` / ``net.offset_shift`` so that z_a = scale · z + shift maps a key feature z from
+    its condition normalizer's [-1, 1] to the action normalizer's (repeated per waypoint of ``net.action_shape``)."""
+    L = net.action_shape[0]
+    lf, hf = condition_normalizer.low, condition_normalizer.high
+    la, ha = action_normalizer.low.repeat(L), action_normalizer.high.repeat(L)
+    with torch.no_grad():  # z = (c + 1)/2 (hf − lf) + lf;  z_a = 2 (z − la)/(ha − la) − 1
+        scale = (hf - lf) / (ha - la)
+        net.offset_scale.copy_(scale)
+        net.offset_shift.copy_(scale + 2 * (lf - la) / (ha - la) - 1)
+
+
 class MLPDenoiser(nn.Module):
     """ε_θ(a^k, k, c) with fully connected layers.
 
@@ -98,13 +110,7 @@ class MLPDenoiser(nn.Module):
         """Map z from its condition normalizer's [-1, 1] to the action normalizer's (repeated per waypoint)."""
         if self.offset_from is None:
             return
-        L = self.action_shape[0]
-        lf, hf = condition_normalizer.low, condition_normalizer.high
-        la, ha = action_normalizer.low.repeat(L), action_normalizer.high.repeat(L)
-        with torch.no_grad():  # z = (c + 1)/2 (hf − lf) + lf;  z_a = 2 (z − la)/(ha − la) − 1
-            scale = (hf - lf) / (ha - la)
-            self.offset_scale.copy_(scale)
-            self.offset_shift.copy_(scale + 2 * (lf - la) / (ha - la) - 1)
+        set_offset_map(self, condition_normalizer, action_normalizer)
 
     def forward(self, noisy_action: torch.Tensor, t: torch.Tensor, *conditions: torch.Tensor) -> torch.Tensor:
         batch = noisy_action.shape[0]

@@ -34,7 +34,7 @@ from torch import nn
 from ccdp.errors import RecipeError
 from ccdp.experts.base import Expert, check_spec_keys, spec_bool, spec_choice, spec_int, spec_int_list
 from ccdp.experts.embeddings import ACTIVATIONS, TimeEmbedding
-from ccdp.experts.mlp import MLPDenoiser
+from ccdp.experts.mlp import MLPDenoiser, set_offset_map
 from ccdp.experts.normalizer import Normalizer
 from ccdp.experts.registry import register_expert
 
@@ -95,15 +95,8 @@ class SetDenoiser(nn.Module):
 
     def set_offset_space(self, condition_normalizer, action_normalizer) -> None:
         """Map z from the set's element range to the action normalizer's (repeated per waypoint)."""
-        if not self.use_offset:
-            return
-        L = self.action_shape[0]
-        lf, hf = condition_normalizer.low, condition_normalizer.high
-        la, ha = action_normalizer.low.repeat(L), action_normalizer.high.repeat(L)
-        with torch.no_grad():
-            scale = (hf - lf) / (ha - la)
-            self.offset_scale.copy_(scale)
-            self.offset_shift.copy_(scale + 2 * (lf - la) / (ha - la) - 1)
+        if self.use_offset:
+            set_offset_map(self, condition_normalizer, action_normalizer)
 
     def pooled(self, noisy_action: torch.Tensor, t: torch.Tensor, members: torch.Tensor,
                mask: torch.Tensor) -> torch.Tensor:
