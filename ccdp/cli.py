@@ -144,6 +144,9 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--report-only", action="store_true",
                            help="only redraw results.md, results.csv and the figures from DIR's results JSON files")
     reproduce.add_argument("--recipes", metavar="DIR", help="recipes folder (default: the repository's recipes/)")
+    reproduce.add_argument("--jobs", default="auto", metavar="J",
+                           help="tasks run in J processes at once, each with (torch threads / J) threads; results "
+                                "equal --jobs 1 at the same threads per process (default auto: one per CPU core)")
     _add_device(reproduce)
     _add_workers(reproduce)
     reproduce.set_defaults(handler=cli_reproduce)

@@ -272,7 +272,7 @@ def cli_render(args: argparse.Namespace) -> int:
 
 def cli_reproduce(args: argparse.Namespace) -> int:
     from ccdp.config.checks import cli_int_list
-    from ccdp.reproduce import reproduce
+    from ccdp.reproduce import default_jobs, reproduce
 
     if args.report_only:
         from ccdp.report import load_results, write_report
@@ -285,7 +285,8 @@ def cli_reproduce(args: argparse.Namespace) -> int:
         return 0
     seed = _int(args.seed, "--seed", 0)
     options = {"device": resolve_device(args.device), "workers": _int(args.workers, "--workers", 1),
-               "videos": args.videos}
+               "videos": args.videos,
+               "jobs": default_jobs() if args.jobs == "auto" else _int(args.jobs, "--jobs", 1)}
     if args.train_seeds is not None:
         options["train_seeds"] = cli_int_list(args.train_seeds, "--train-seeds", minimum=0)
     tasks, methods = _comma_list(args.tasks, "--tasks"), _comma_list(args.methods, "--methods")

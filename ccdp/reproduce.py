@@ -29,7 +29,9 @@ and CPU seconds.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import fcntl
 import hashlib
 import json
 import os
@@ -154,10 +156,15 @@ class StageTimes:
     def run(self, what: str, stage: str, work):
         wall, cpu = time.perf_counter(), time.process_time()
         value = work()
-        self.stored.setdefault(what, {})[stage] = {"wall_s": round(time.perf_counter() - wall, 2),
-                                                   "cpu_s": round(time.process_time() - cpu, 2)}
+        entry = {"wall_s": round(time.perf_counter() - wall, 2), "cpu_s": round(time.process_time() - cpu, 2)}
+        with _locked(self.path):  # a reproduction's task processes (--jobs) share the file: merge, then write
+            try:
+                self.stored = json.loads(self.path.read_text())
+            except (OSError, ValueError):
+                pass
+            self.stored.setdefault(what, {})[stage] = entry
+            _write_json(self.stored, self.path)
         self.now.append((what, stage, "done"))
-        _write_json(self.stored, self.path)
         return value
 
     def reused(self, what: str, stage: str) -> None:
@@ -180,6 +187,18 @@ class StageTimes:
         total = "| total | " + " | ".join(f"{sums[s]:.0f}" for s in STAGES) + " |"
         return "\n".join(head + rows + [total, "", f"wall {sum(sums.values()):.0f} s, CPU {cpu:.0f} s "
                                                     "(this process, all threads)"]) + "\n"
+
+
+@contextlib.contextmanager
+def _locked(path: Path):
+    """An exclusive lock beside ``path`` (``flock``) for the read-merge-write of a file several processes share."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_name(path.name + ".lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 def _write_json(obj: dict, path: Path) -> None:
@@ -294,7 +313,8 @@ def run_job(job: Job, demos, meta, seed: int, cache: ExpertCache, times: StageTi
 
 
 def job_video(out: Path, job: Job, seed: int, times: StageTimes) -> None:
-    """``OUT/videos/<task>_<method>.mp4``: the first test episode, as the evaluation scored it."""
+    """``OUT/videos/<task>_<method>.mp4``: the first test episode, as the evaluation scored it, with its
+    middle frame beside it as ``<task>_<method>.png`` (the README's stills)."""
     from ccdp.video import record_episode
 
     path = Path(out) / VIDEOS / f"{job.task}_{job.method}.mp4"
@@ -302,46 +322,100 @@ def job_video(out: Path, job: Job, seed: int, times: StageTimes) -> None:
         times.reused(job.label, "video")
         return
     path.parent.mkdir(parents=True, exist_ok=True)
-    times.run(job.label, "video", lambda: record_episode(job.run, path, split="test", seed=seed, episode=0))
+    times.run(job.label, "video", lambda: record_episode(job.run, path, split="test", seed=seed, episode=0,
+                                                                  still=path.with_suffix(".png")))
 
 
 # ------------------------------------------------------------------ the whole reproduction
+def default_jobs() -> int:
+    """Task processes at once by default: one per CPU core this process may use."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
 def reproduce(out: str | Path, *, tasks: list[str] | None = None, methods: list[str] | None = None,
               quick: bool = False, seed: int = 0, recipes: str | Path | None = None,
               progress: bool = True, overwrite: bool = False, train_seeds: list[int] | None = None,
-              device=None, workers: int = 1, videos: bool = False) -> list[dict]:
-    """Run (or continue) the reproduction into ``out``; returns the results dicts (each with ``train_seed``)."""
-    from ccdp.evaluation import summary_line
+              device=None, workers: int = 1, videos: bool = False, jobs: int = 1) -> list[dict]:
+    """Run (or continue) the reproduction into ``out``; returns the results dicts (each with ``train_seed``).
 
+    ``jobs``: tasks run in that many processes at once (a task's runs stay in one process, in order, so its
+    demonstrations and shared experts are made once), each with ``torch threads // jobs`` threads (at least
+    one). Results equal those of ``jobs=1`` at the same threads per process: ``jobs=2`` on two cores equals
+    ``OMP_NUM_THREADS=1`` with ``jobs=1``.
+    """
     out = Path(out)
     recipes = Path(recipes) if recipes else default_recipes_dir()
     if not recipes.is_dir():
         raise CCDPError(f"{recipes}: no recipes directory; pass --recipes DIR")
     tasks = tasks or default_tasks(recipes)
     train_seeds = [0] if train_seeds is None else list(dict.fromkeys(train_seeds))
-    jobs = plan_jobs(out, tasks=tasks, methods=list(methods or METHODS), quick=quick, seed=seed, recipes=recipes,
-                     train_seeds=train_seeds)
+    planned = plan_jobs(out, tasks=tasks, methods=list(methods or METHODS), quick=quick, seed=seed,
+                        recipes=recipes, train_seeds=train_seeds)
     if int(workers) < 1:
         raise CCDPError(f"--workers: must be >= 1, got {workers}")
+    if int(jobs) < 1:
+        raise CCDPError(f"--jobs: must be >= 1, got {jobs}")
     if overwrite:
-        for path in {j.run for j in jobs} | {demos_dir(out, j.recipe) for j in jobs}:
+        for path in {j.run for j in planned} | {demos_dir(out, j.recipe) for j in planned}:
             shutil.rmtree(path, ignore_errors=True)
     else:
-        for job in jobs:
+        for job in planned:
             check_resumable(job)
-    times, cache, results = StageTimes(out), ExpertCache(), []
+    groups = [[j for j in planned if j.task == t] for t in dict.fromkeys(j.task for j in planned)]
+    options = {"out": out, "seed": seed, "device": device, "workers": int(workers),
+               "video_seed": train_seeds[0] if videos else None}
     try:
-        for job in jobs:
-            demos, meta = task_demos(out, job.recipe, times, progress)
-            result = run_job(job, demos, meta, seed, cache, times, progress=progress, device=device,
-                             workers=int(workers))
-            results.append({**result, "train_seed": job.train_seed})
-            print(summary_line(result) + f"  train seed {job.train_seed}", flush=True)
-            if videos and job.train_seed == train_seeds[0]:
-                job_video(out, job, seed, times)
+        if int(jobs) == 1 or len(groups) == 1:
+            done = [run_task_jobs(planned, progress=progress, **options)]
+        else:
+            done = _run_in_processes(groups, int(jobs), options)
     except KeyboardInterrupt:
         print(f"interrupted: what is finished is kept in {out}; the same command resumes", flush=True)
         raise
+    results = [r for group_results, _ in done for r in group_results]
     write_report(sort_results(results), out)
+    times = StageTimes(out)
+    times.now = [entry for _, now in done for entry in now]
     print(times.table())
     return results
+
+
+def run_task_jobs(jobs: list[Job], *, out: Path, seed: int, device, workers: int, video_seed: int | None,
+                  progress: bool = True) -> tuple[list[dict], list]:
+    """Run ``jobs`` in order in this process; returns their results and what this process did (stage, status)."""
+    from ccdp.evaluation import summary_line
+
+    times, cache, results = StageTimes(out), ExpertCache(), []
+    for job in jobs:
+        if not progress:  # no bars (task processes side by side): one line as each run starts
+            print(f"{job.label}: started", flush=True)
+        demos, meta = task_demos(out, job.recipe, times, progress)
+        result = run_job(job, demos, meta, seed, cache, times, progress=progress, device=device, workers=workers)
+        results.append({**result, "train_seed": job.train_seed})
+        print(summary_line(result) + f"  train seed {job.train_seed}", flush=True)
+        if video_seed is not None and job.train_seed == video_seed:
+            job_video(out, job, seed, times)
+    return results, times.now
+
+
+def _run_in_processes(groups: list[list[Job]], jobs: int, options: dict) -> list:
+    """Each task's runs in a process of a pool of ``jobs`` (spawned: no forked torch or MuJoCo state)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    import torch
+
+    threads = max(1, torch.get_num_threads() // jobs)
+    print(f"{len(groups)} tasks in {min(jobs, len(groups))} processes at once, {threads} torch thread(s) each",
+          flush=True)
+    with ProcessPoolExecutor(max_workers=min(jobs, len(groups)), mp_context=multiprocessing.get_context("spawn"),
+                             initializer=_task_process, initargs=(threads,)) as pool:
+        futures = [pool.submit(run_task_jobs, group, progress=False, **options) for group in groups]
+        return [f.result() for f in futures]
+
+
+def _task_process(threads: int) -> None:
+    import torch
+
+    os.environ["OMP_NUM_THREADS"] = str(threads)  # evaluation worker processes (--workers) inherit it
+    torch.set_num_threads(threads)

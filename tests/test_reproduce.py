@@ -7,6 +7,7 @@ a training, each then resumed with the same command. DP's expert is named and sp
 expert, so the two have one training record and CCDP borrows DP's network.
 """
 
+import json
 import os
 import shutil
 import signal
@@ -49,6 +50,10 @@ def recipes(tmp_path_factory):
     (root / "reach2d").mkdir()
     for method, recipe in RECIPES.items():
         (root / "reach2d" / f"{method}.yaml").write_text(yaml.safe_dump({**COMMON, **recipe}, sort_keys=False))
+    (root / "button_pressing").mkdir()  # a second task, for --jobs (DP and CCDP only)
+    for method in ("dp", "ccdp"):
+        recipe = {**COMMON, **RECIPES[method], "task": "button_pressing"}
+        (root / "button_pressing" / f"{method}.yaml").write_text(yaml.safe_dump(recipe, sort_keys=False))
     return root
 
 
@@ -169,7 +174,8 @@ def test_a_run_folder_of_another_recipe_is_refused(reference, recipes, tmp_path,
 
 
 def test_videos_are_added_to_a_finished_reproduction(reference, recipes, tmp_path):
-    """--videos on a finished reproduction redoes nothing and records the first test episode of each run."""
+    """--videos on a finished reproduction redoes nothing and records the first test episode of each run
+    (an MP4 and its middle frame as a PNG)."""
     out = tmp_path / "out"
     shutil.copytree(reference[0], out)
     before = files(out, (*REPORT, *RESULTS))
@@ -177,5 +183,24 @@ def test_videos_are_added_to_a_finished_reproduction(reference, recipes, tmp_pat
     assert done.returncode == 0, done.stdout + done.stderr
     video = out / "videos" / "reach2d_ccdp.mp4"
     assert video.stat().st_size > 1000 and video.read_bytes()[4:8] == b"ftyp"  # an MP4 container
+    assert video.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # its still, for the README
     assert "| reach2d/ccdp/seed0 |  | · | · |" in done.stdout  # neither trained nor evaluated again
     assert files(out, RESULTS) == {k: v for k, v in before.items() if k in RESULTS}
+
+
+def test_tasks_in_two_processes_give_what_one_process_gives(recipes, tmp_path):
+    """--jobs 2 runs reach2d and button_pressing side by side (one thread each here): the same results JSON,
+    report and stage list as --jobs 1 at that thread count."""
+    outs, outputs = {}, {}
+    for jobs in ("1", "2"):
+        outs[jobs] = tmp_path / f"jobs{jobs}"
+        done = run([sys.executable, "-m", "ccdp", "reproduce", "--tasks", "reach2d,button_pressing", "--methods",
+                    "dp,ccdp", "--recipes", str(recipes), "--out", str(outs[jobs]), "--jobs", jobs])
+        assert done.returncode == 0, done.stdout + done.stderr
+        outputs[jobs] = done.stdout
+    names = [*REPORT, *(f"{t}/{m}/seed0/results.json" for t in ("reach2d", "button_pressing") for m in ("dp", "ccdp"))]
+    assert files(outs["2"], names) == files(outs["1"], names)
+    assert "2 tasks in 2 processes at once, 1 torch thread(s) each" in outputs["2"]
+    stages = {jobs: {what: sorted(v) for what, v in json.loads((out / "timings.json").read_text()).items()}
+              for jobs, out in outs.items()}
+    assert stages["2"] == stages["1"]  # both processes' stages, merged into one file

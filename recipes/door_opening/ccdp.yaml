@@ -39,4 +39,5 @@ train: {steps: 1500, batch_size: 256, lr: 3.0e-3}   # Table I trains 100 epochs 
 eval: {episodes: 100, max_attempts: 5, batch_size: 100}
 quick:
   demos: {episodes: 200}
+  experts: {recovery: {train: {steps: 2000}}}   # val, seed 0: 0.81 at 2000 steps, 0.82 at 4000 (README)
   eval: {episodes: 100}
