@@ -19,6 +19,10 @@ Parts (each printed as a table; proportions with their Wilson 95 % interval):
   recovery expert alone given z^f_b, and the composed graph with failures {b} and {b, b'},
   once with the recipe's reduce and once with the other (``sum`` / ``mean``). A working hole puts
   ~0 on the failed baskets.
+- ``release``: where the run's graph with no failure releases its cubes: the distance of the chunk's last
+  waypoint to the nearest basket centre (inside a shaft / within 7 cm / beyond 10 cm), under DDPM at
+  sampling temperatures 1, 0.7, 0.5 (the added noise scaled) and DDIM with η = 0, and how far the distant
+  ones lie from the points halfway between two neighbouring baskets (mode interpolation lies there).
 - ``reduce``: the run evaluated (``ccdp.evaluation.evaluate``, ``--episodes`` episodes of the split)
   with its recovery term's ``reduce: sum`` and ``reduce: mean`` (issue 11: the authors' choice is
   mean), the same trained experts: success, implicit objective, mean attempts.
@@ -56,6 +60,7 @@ import ccdp.tasks.object_packing as op
 from ccdp import keys
 from ccdp.composers import compose
 from ccdp.diffusion import build_sampler, build_schedule
+from ccdp.diffusion.ddpm import DDPMSampler
 from ccdp.diffusion.exact import ComposedMixtureEps
 from ccdp.evaluation import evaluate, make_eval_env, wilson_interval
 from ccdp.recipe import load_recipe
@@ -184,6 +189,48 @@ def exact(run, demos, samples: int) -> None:
     print("exact  demonstrated chunks' exact denoiser, basket 0 / 1 / 2 / none: " + " ".join(f"{v:.3f}" for v in share))
 
 
+class TemperedDDPM(DDPMSampler):
+    """DDPM whose added noise is scaled by ``tau`` (a lower sampling temperature; ``tau`` = 1: DDPM itself)."""
+
+    def __init__(self, sampler: DDPMSampler, tau: float):
+        super().__init__(sampler.schedule, variance=sampler.variance, clip_x0=sampler.clip_x0)
+        self.tau = float(tau)
+
+    def coefficients_key(self) -> tuple:
+        return (*super().coefficients_key(), self.tau)
+
+    def coefficients(self, t, t_prev):
+        c = dict(super().coefficients(t, t_prev))
+        c["sigma"] = c["sigma"] * self.tau
+        return c
+
+
+def release(run, samples: int, split: str) -> None:
+    """Where the run's graph (no failure) releases its cubes: the (Chebyshev) distance of the chunk's last
+    waypoint to the nearest basket centre, under DDPM at temperatures 1 / 0.7 / 0.5 and DDIM (η = 0)."""
+    env = op.ObjectPacking(batch_size=samples, seed=0, split=split)
+    obs = env.reset()[keys.OBSERVATION]
+    policy = build_policy(run, seed=1)
+    eps = compose(run.recipe.cfg["graph"], run.experts, num_train_steps=policy.sampler.schedule.num_steps)
+    samplers = {f"DDPM, temperature {tau}": TemperedDDPM(policy.sampler, tau) for tau in (1.0, 0.7, 0.5)}
+    samplers.update({f"DDIM {k} steps, eta 0": build_sampler({"type": "ddim", "steps": k, "eta": 0.0},
+                                                              policy.sampler.schedule) for k in (100, 25)})
+    mids = (op.BASKETS[:-1] + op.BASKETS[1:]) / 2
+    print(f"release  {samples} {split} chunks, no failure: share of release points whose distance to the nearest "
+          "basket centre is < 3.5 cm (inside a shaft) / < 7 cm / > 10 cm; nearest basket 0 / 1 / 2; far ones' "
+          "median distance to a point halfway between two neighbouring baskets")
+    for label, sampler in samplers.items():
+        policy.sampler = sampler
+        last = sample(policy, eps, obs, [], np.zeros((op.NUM_BASKETS, 2)), 1, torch.Generator().manual_seed(0))
+        last = last[:, -1, :2].numpy()
+        d = np.abs(last[:, None, :] - op.BASKETS[None]).max(-1)  # [n, 3]: Chebyshev, as over_shaft measures
+        near, far = d.min(1), d.min(1) > 0.10
+        between = np.linalg.norm(last[far][:, None] - mids[None], axis=-1).min(1) if far.any() else np.array([np.nan])
+        print(f"  {label:24} {ci(int((near < 0.035).sum()), samples)}  {ci(int((near < 0.07).sum()), samples)}  "
+              f"{ci(int(far.sum()), samples)}  nearest {np.round(np.bincount(d.argmin(1), minlength=3) / samples, 2)}"
+              f"  halfway {np.median(between):.3f} m")
+
+
 def with_reduce(run, reduce: str):
     """The same trained run, its ``foreach`` terms reduced by ``reduce``."""
     terms = run.recipe.cfg["graph"]["terms"]
@@ -237,7 +284,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--split", default="val")
     parser.add_argument("--demos", help="the run's demonstrations (default RUN/demos; reproduce keeps them beside)")
-    parser.add_argument("--parts", default="replay,geometry,exact,holes,reduce,rollout")
+    parser.add_argument("--parts", default="replay,geometry,exact,holes,release,reduce,rollout")
     args = parser.parse_args()
     torch.set_num_threads(1)
     run = load_run(args.run)
@@ -251,6 +298,8 @@ def main() -> None:
         exact(run, load_demos(args.demos or run.path / "demos")[0], args.samples)
     if "holes" in parts:
         holes(run, z_fail, args.samples, args.split)
+    if "release" in parts:
+        release(run, args.samples, args.split)
     if "reduce" in parts:
         reduces(run, args.episodes, args.split)
     if "rollout" in parts:

@@ -140,7 +140,8 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--overwrite", action="store_true",
                            help="redo the selected runs from scratch (default: continue, keeping what is finished)")
     reproduce.add_argument("--videos", action="store_true",
-                           help="also record DIR/videos/<task>_<method>.mp4: the first test episode (the [viz] extra)")
+                           help="also record DIR/videos/<task>_<method>.mp4: the first test episode, and its middle frame "
+                                "as <task>_<method>.png (the [viz] extra)")
     reproduce.add_argument("--report-only", action="store_true",
                            help="only redraw results.md, results.csv and the figures from DIR's results JSON files")
     reproduce.add_argument("--recipes", metavar="DIR", help="recipes folder (default: the repository's recipes/)")

@@ -66,6 +66,12 @@ def make_eval_env(recipe: Recipe, batch_size: int, seed: int, split: str = "test
                                              recipe.failures["max_failures"], records=env.memory_records))
 
 
+# Both collectors: the task env starts its episodes itself and the policy keeps no state across frames that an
+# InitTracker's ``is_init`` would reset, so no transform is appended (torchrl 0.15 warns otherwise, for every
+# module policy, that 0.16 will append an InitTracker).
+COLLECTOR_OPTIONS = {"auto_register_policy_transforms": False}
+
+
 def _devices(policy_device: torch.device) -> dict:
     """A collector's devices when the policy is not on the CPU: the env steps there, frames are stored there."""
     if policy_device.type == "cpu":
@@ -77,7 +83,7 @@ def collect_episodes(env: TransformedEnv, policy: CCDPPolicy, max_steps: int) ->
     """``B × max_steps`` frames from a real TorchRL collector -> [B, max_steps] (on the CPU)."""
     B = env.batch_size[0]
     collector = Collector(env, policy, frames_per_batch=B * max_steps, total_frames=B * max_steps,
-                          **_devices(policy.device))
+                          **COLLECTOR_OPTIONS, **_devices(policy.device))
     # building the collector runs the policy once on a reset tensordict (to learn its outputs); restart the
     # noise streams so every episode's noise is that of a plain env.rollout
     policy.reseed(policy.seed)
@@ -105,7 +111,7 @@ def collect_in_workers(run: TrainedRun, sizes: list[int], start: int, seed: int,
                                                                           device),
                                    frames_per_batch=[n * max_steps for n in sizes],
                                    total_frames=sum(sizes) * max_steps, cat_results=0, use_buffers=True,
-                                   **_devices(device))
+                                   **COLLECTOR_OPTIONS, **_devices(device))
     try:
         batch = next(iter(collector))
     finally:

@@ -23,12 +23,11 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 import statistics
-import tempfile
 from pathlib import Path
 
 from ccdp.evaluation import wilson_interval
+from ccdp.experts.checkpoint import atomic_write
 
 METHODS = ("dp", "dp_star", "ccdp")
 METHOD_LABELS = {"dp": "DP", "dp_star": "DP*", "ccdp": "CCDP", "ccdp_paper": "CCDP (paper)",
@@ -114,20 +113,6 @@ def paper_value(table: dict, row: dict):
 
 
 # ------------------------------------------------------------------ files
-def atomic_write(path: Path, write) -> None:
-    """``write(tmp_path)`` into a temporary file beside ``path``, then rename: never a half-written file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.chmod(tmp, 0o644)  # mkstemp's 0600 is for temporaries, not for a report others read
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def _write_text(path: Path, text: str) -> None:
     atomic_write(path, lambda tmp: tmp.write_text(text))
 

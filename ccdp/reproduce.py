@@ -42,7 +42,8 @@ from pathlib import Path
 import yaml
 
 from ccdp.errors import CCDPError
-from ccdp.report import METHODS, PAPER_TASKS, atomic_write, sort_results, write_report
+from ccdp.experts.checkpoint import atomic_write
+from ccdp.report import METHODS, PAPER_TASKS, sort_results, write_report
 
 VIDEOS = "videos"
 STAGES = ("demos", "train", "eval", "video")
@@ -170,8 +171,9 @@ class StageTimes:
     def reused(self, what: str, stage: str) -> None:
         self.now.append((what, stage, "reused"))
 
-    def table(self) -> str:
-        """Per task: demos, and per run train / eval / video (wall s; '·' = finished before this invocation)."""
+    def table(self, elapsed: float | None = None, processes: int = 1) -> str:
+        """Per task: demos, and per run train / eval / video (wall s; '·' = finished before this invocation);
+        ``elapsed``: the invocation's own wall seconds, ``processes``: how many ran the stages side by side."""
         rows, sums, cpu = [], dict.fromkeys(STAGES, 0.0), 0.0
         for what in dict.fromkeys(w for w, _, _ in self.now):
             cells = []
@@ -185,8 +187,12 @@ class StageTimes:
             rows.append(f"| {what} | " + " | ".join(cells) + " |")
         head = ["| stage times (wall s) | " + " | ".join(STAGES) + " |", "|---" * (len(STAGES) + 1) + "|"]
         total = "| total | " + " | ".join(f"{sums[s]:.0f}" for s in STAGES) + " |"
-        return "\n".join(head + rows + [total, "", f"wall {sum(sums.values()):.0f} s, CPU {cpu:.0f} s "
-                                                    "(this process, all threads)"]) + "\n"
+        if processes > 1:
+            foot = (f"stages: wall {sum(sums.values()):.0f} s and CPU {cpu:.0f} s summed over {processes} processes "
+                    f"side by side; the reproduction took {elapsed:.0f} s")
+        else:
+            foot = f"wall {sum(sums.values()):.0f} s, CPU {cpu:.0f} s (this process, all threads)"
+        return "\n".join(head + rows + [total, "", foot]) + "\n"
 
 
 @contextlib.contextmanager
@@ -339,8 +345,8 @@ def reproduce(out: str | Path, *, tasks: list[str] | None = None, methods: list[
     """Run (or continue) the reproduction into ``out``; returns the results dicts (each with ``train_seed``).
 
     ``jobs``: tasks run in that many processes at once (a task's runs stay in one process, in order, so its
-    demonstrations and shared experts are made once), each with ``torch threads // jobs`` threads (at least
-    one). Results equal those of ``jobs=1`` at the same threads per process: ``jobs=2`` on two cores equals
+    demonstrations and shared experts are made once; no more processes than tasks), each with
+    ``torch threads // processes`` threads (at least one). Results equal those of ``jobs=1`` at the same threads per process: ``jobs=2`` on two cores equals
     ``OMP_NUM_THREADS=1`` with ``jobs=1``.
     """
     out = Path(out)
@@ -362,13 +368,15 @@ def reproduce(out: str | Path, *, tasks: list[str] | None = None, methods: list[
         for job in planned:
             check_resumable(job)
     groups = [[j for j in planned if j.task == t] for t in dict.fromkeys(j.task for j in planned)]
+    processes = 1 if int(jobs) == 1 else min(int(jobs), len(groups))
+    started = time.perf_counter()
     options = {"out": out, "seed": seed, "device": device, "workers": int(workers),
                "video_seed": train_seeds[0] if videos else None}
     try:
-        if int(jobs) == 1 or len(groups) == 1:
+        if processes == 1:
             done = [run_task_jobs(planned, progress=progress, **options)]
         else:
-            done = _run_in_processes(groups, int(jobs), options)
+            done = _run_in_processes(groups, processes, options)
     except KeyboardInterrupt:
         print(f"interrupted: what is finished is kept in {out}; the same command resumes", flush=True)
         raise
@@ -376,7 +384,7 @@ def reproduce(out: str | Path, *, tasks: list[str] | None = None, methods: list[
     write_report(sort_results(results), out)
     times = StageTimes(out)
     times.now = [entry for _, now in done for entry in now]
-    print(times.table())
+    print(times.table(time.perf_counter() - started, processes))
     return results
 
 
@@ -406,9 +414,8 @@ def _run_in_processes(groups: list[list[Job]], jobs: int, options: dict) -> list
     import torch
 
     threads = max(1, torch.get_num_threads() // jobs)
-    print(f"{len(groups)} tasks in {min(jobs, len(groups))} processes at once, {threads} torch thread(s) each",
-          flush=True)
-    with ProcessPoolExecutor(max_workers=min(jobs, len(groups)), mp_context=multiprocessing.get_context("spawn"),
+    print(f"{len(groups)} tasks in {jobs} processes at once, {threads} torch thread(s) each", flush=True)
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
                              initializer=_task_process, initargs=(threads,)) as pool:
         futures = [pool.submit(run_task_jobs, group, progress=False, **options) for group in groups]
         return [f.result() for f in futures]

@@ -28,15 +28,17 @@ from ccdp.errors import CheckpointError
 CHECKPOINT_FORMAT = 1
 
 
-def write_json(obj: dict, path: str | Path) -> Path:
-    """JSON to a temporary file in the same directory, then rename (as :func:`atomic_save`)."""
+def atomic_write(path: str | Path, write) -> Path:
+    """``write(tmp_path)`` into a temporary file beside ``path``, then rename: never a half-written file.
+
+    The file gets mode 0644 (mkstemp's 0600 is for temporaries, not for results others read)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=2)
-            f.write("\n")
+        write(Path(tmp))
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -44,18 +46,14 @@ def write_json(obj: dict, path: str | Path) -> Path:
     return path
 
 
+def write_json(obj: dict, path: str | Path) -> Path:
+    """JSON, written atomically (:func:`atomic_write`)."""
+    return atomic_write(path, lambda tmp: tmp.write_text(json.dumps(obj, indent=2) + "\n"))
+
+
 def atomic_save(obj, path: Path) -> None:
-    """torch.save to a temporary file in the same directory, then rename: never a half-written file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    os.close(fd)
-    try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """torch.save, written atomically (:func:`atomic_write`)."""
+    atomic_write(path, lambda tmp: torch.save(obj, tmp))
 
 
 def safe_load(path: Path) -> dict:
