@@ -406,8 +406,26 @@ def run_task_jobs(jobs: list[Job], *, out: Path, seed: int, device, workers: int
     return results, times.now
 
 
+def training_work(job: Job) -> float:
+    """A rough size of a run's training, to start the largest tasks first: Σ over its networks of optimizer
+    steps × batch size × Σ_l hidden_l · hidden_{l+1} (the hidden layers' multiply-adds; evaluation and
+    synthesis are left out, so it only orders tasks whose trainings differ a lot)."""
+    recipe, work = job.recipe, 0.0
+    for name, spec in recipe.networks().items():
+        train = recipe.train_for(name)
+        batch = int(train["batch_size"])
+        steps = train["steps"] or int(train["epochs"]) * max(int(recipe.demos["episodes"]) // batch, 1)
+        hidden = [int(h) for h in spec.get("hidden", [256])]
+        width = sum(a * b for a, b in zip(hidden, hidden[1:])) or hidden[0] ** 2
+        work += float(steps) * batch * width
+    return work
+
+
 def _run_in_processes(groups: list[list[Job]], jobs: int, options: dict) -> list:
-    """Each task's runs in a process of a pool of ``jobs`` (spawned: no forked torch or MuJoCo state)."""
+    """Each task's runs in a process of a pool of ``jobs`` (spawned: no forked torch or MuJoCo state).
+
+    The tasks are submitted largest training first (:func:`training_work`), so that a long task does not
+    start last and run alone; the results keep the tasks' order."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
@@ -417,8 +435,9 @@ def _run_in_processes(groups: list[list[Job]], jobs: int, options: dict) -> list
     print(f"{len(groups)} tasks in {jobs} processes at once, {threads} torch thread(s) each", flush=True)
     with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
                              initializer=_task_process, initargs=(threads,)) as pool:
-        futures = [pool.submit(run_task_jobs, group, progress=False, **options) for group in groups]
-        return [f.result() for f in futures]
+        by_size = sorted(range(len(groups)), key=lambda g: -sum(training_work(j) for j in groups[g]))
+        futures = {g: pool.submit(run_task_jobs, groups[g], progress=False, **options) for g in by_size}
+        return [futures[g].result() for g in range(len(groups))]
 
 
 def _task_process(threads: int) -> None:
