@@ -146,8 +146,9 @@ def build_parser() -> argparse.ArgumentParser:
                            help="only redraw results.md, results.csv and the figures from DIR's results JSON files")
     reproduce.add_argument("--recipes", metavar="DIR", help="recipes folder (default: the repository's recipes/)")
     reproduce.add_argument("--jobs", default="auto", metavar="J",
-                           help="tasks run in J processes at once, each with (torch threads / J) threads; results "
-                                "equal --jobs 1 at the same threads per process (default auto: one per CPU core)")
+                           help="tasks run in J processes at once (no more than tasks), torch's threads shared out among "
+                                "them; results equal --jobs 1 at the same threads per process (default auto: one "
+                                "per CPU core)")
     _add_device(reproduce)
     _add_workers(reproduce)
     reproduce.set_defaults(handler=cli_reproduce)

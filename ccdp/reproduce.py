@@ -346,8 +346,8 @@ def reproduce(out: str | Path, *, tasks: list[str] | None = None, methods: list[
 
     ``jobs``: tasks run in that many processes at once (a task's runs stay in one process, in order, so its
     demonstrations and shared experts are made once; no more processes than tasks), each with
-    ``torch threads // processes`` threads (at least one). Results equal those of ``jobs=1`` at the same threads per process: ``jobs=2`` on two cores equals
-    ``OMP_NUM_THREADS=1`` with ``jobs=1``.
+    ``torch threads // processes`` threads (at least one). Results equal those of ``jobs=1`` at the same
+    threads per process: ``jobs=2`` on two cores equals ``OMP_NUM_THREADS=1`` with ``jobs=1``.
     """
     out = Path(out)
     recipes = Path(recipes) if recipes else default_recipes_dir()

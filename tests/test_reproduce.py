@@ -204,3 +204,13 @@ def test_tasks_in_two_processes_give_what_one_process_gives(recipes, tmp_path):
     stages = {jobs: {what: sorted(v) for what, v in json.loads((out / "timings.json").read_text()).items()}
               for jobs, out in outs.items()}
     assert stages["2"] == stages["1"]  # both processes' stages, merged into one file
+
+
+@pytest.mark.parametrize("jobs", ["0", "two"])
+def test_a_bad_jobs_count_exits_2_and_writes_nothing(recipes, tmp_path, capsys, jobs):
+    out = tmp_path / "out"
+    assert main(["reproduce", "--tasks", "reach2d", "--recipes", str(recipes), "--out", str(out),
+                 "--jobs", jobs]) == 2
+    err = capsys.readouterr().err
+    assert "--jobs" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
