@@ -10,7 +10,7 @@ corrector, graph weights), e.g.::
 The episodes are rolled out as ``ccdp eval`` does (``make_eval_env`` + ``collect_episodes`` through a
 TorchRL collector, ``episode_metrics``; scenario and policy noise per episode, so the figures equal
 ``ccdp eval``'s for the same recipe). Prints one line: success (Wilson 95 %), mean attempts, repeat-failure
-rate, wall seconds of the rollout.
+rate, the implicit-objective rate (tasks that have one), wall seconds of the rollout.
 
 door_opening also gets a per-attempt breakdown. Each executed chunk is given the mechanism of its nearest
 demonstration chunk (squared distance in the normalized action space); for N = 0, 1, … distinct
@@ -36,11 +36,22 @@ from ccdp.run import build_policy, load_run, normalized_feature
 from ccdp.tasks import task_info
 
 
+def run_demos(run_path):
+    """A run's demonstrations: RUN/demos, or in a ``ccdp reproduce`` tree the task's shared OUT/TASK/demos/NAME."""
+    own = run_path / "demos"
+    if own.is_dir():
+        return own
+    shared = sorted((run_path.parent.parent / "demos").glob("*"))
+    if len(shared) != 1:
+        raise SystemExit(f"{run_path}: no demos folder here and not one in {run_path.parent.parent / 'demos'}")
+    return shared[0]
+
+
 def door_breakdown(run, batch, metrics, mechanisms: torch.Tensor) -> list[str]:
     """The per-attempt lines of the module docstring."""
     from ccdp.tasks.door_opening import OPEN_DIRECTIONS
 
-    demos, _ = load_demos(run.path / "demos", task=run.recipe.task)
+    demos, _ = load_demos(run_demos(run.path), task=run.recipe.task)
     normalize = run.normalizers.action.normalize
     reference = normalize(demos[keys.ACTION_CHUNK]).flatten(1)
     reference_mode = demos["mode"].long().flatten()
@@ -104,9 +115,12 @@ def main(argv=None) -> None:
                               implicit_scope=task_info(recipe.task).cls.implicit_scope)
     wins, after = int(metrics["success"].sum()), int(metrics["after_failure"].sum())
     lo, hi = wilson_interval(wins, args.episodes)
+    counted = int(metrics["implicit_counted"].sum())
+    has_implicit = task_info(recipe.task).has_implicit_objective
+    implicit = f"  implicit {int(metrics['implicit_ok'].sum()) / max(counted, 1):.2f}" if has_implicit else ""
     print(f"{args.run} {' '.join(args.set)}: success {wins / args.episodes:.2f} [{lo:.2f}, {hi:.2f}]  attempts "
           f"{float(metrics['attempts'].float().mean()):.2f}  repeat {int(metrics['repeats'].sum()) / max(after, 1):.2f}"
-          f"  ({args.episodes} {args.split} episodes, {seconds:.1f} s)")
+          f"{implicit}  ({args.episodes} {args.split} episodes, {seconds:.1f} s)")
     if recipe.task == "door_opening":
         log = env.base_env.scenario_log
         mechanisms = torch.tensor([int(log[i]["mechanism"]) for i in range(args.episodes)])

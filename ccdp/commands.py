@@ -44,6 +44,13 @@ def cli_recipe_check(args: argparse.Namespace) -> int:
         kind = f"view of {spec['from']}" if recipe.is_view(expert) else spec["type"]
         print(f"  {expert:<{width}}  {kind}  conditions=[{conditions}]")
     print(f"graph    {recipe.formula()}")
+    spec = recipe.candidates
+    if spec is not None:
+        keep = {"first": "the first", "likely": f"the most likely under {spec.get('expert')}",
+                "farthest": "the farthest from the failures"}[spec["keep"]]
+        scenes = "every scene" if spec["when"] == "always" else "a scene with a recorded failure"
+        dropped = f", those within δ_z of a failure ({recipe.failures['feature']}) dropped" if spec["reject"] else ""
+        print(f"chunks   {spec['count']} candidates for {scenes}{dropped}; {keep} kept")
     print("ok")
     return 0
 

@@ -53,6 +53,7 @@ from ccdp.diffusion import Sampler
 from ccdp.experts import Normalizer
 from ccdp.failures import FailureMemory
 from ccdp.regions import RegionSelector
+from ccdp.candidates import CandidateSelector
 
 
 class CCDPPolicy(TensorDictModuleBase):
@@ -68,12 +69,15 @@ class CCDPPolicy(TensorDictModuleBase):
         seed: seeds the policy's own generator (sampling noise and region picks).
         memory: the failure memory that :meth:`record_outcome` feeds (deployment); in an env loop the
             env's :class:`~ccdp.failures.FailureMemory` transform provides the failures instead.
+        candidates: a :class:`~ccdp.candidates.CandidateSelector` (recipe ``candidates``), or None: a scene then
+            draws K chunks and keeps one that repeats no recorded failure (the most likely, when ranked).
     """
 
     def __init__(self, eps: ComposedEps, sampler: Sampler, action_normalizer: Normalizer, *, predict: int,
                  execute: int, action_low, action_high, selector: RegionSelector | None = None, seed: int = 0,
-                 memory: FailureMemory | None = None):
+                 memory: FailureMemory | None = None, candidates: CandidateSelector | None = None):
         super().__init__()
+        self.candidates = candidates
         self.memory = memory
         self._queue: list[torch.Tensor] = []
         self._last: TensorDictBase | None = None
@@ -89,8 +93,11 @@ class CCDPPolicy(TensorDictModuleBase):
         self.generator = torch.Generator(device=self.device).manual_seed(self.seed)
         self._episode_generators: dict[int, torch.Generator] = {}
         wanted = [k for k in eps.in_keys if k not in (keys.NOISY_ACTION, keys.TIMESTEP, keys.REGION)]
-        if selector is not None:
+        if selector is not None or candidates is not None:
             wanted += [k for k in (keys.FAILURE_FEATURES, keys.FAILURE_MASK) if k not in wanted]
+        if candidates is not None and candidates.rank is not None:  # keep: likely reads the expert's conditions
+            wanted += [k for k in candidates.rank.expert.in_keys
+                       if k not in wanted and k not in (keys.NOISY_ACTION, keys.TIMESTEP)]
         self.in_keys = wanted
         self.out_keys = ([keys.ACTION, keys.ACTION_CHUNK, keys.DIVERGED, keys.CLIPPED_STEPS]
                          + ([keys.REGION] if selector else []))
@@ -200,12 +207,25 @@ class CCDPPolicy(TensorDictModuleBase):
             region = self.selector(work, generator=generator)
             work[keys.REGION] = region
             td[keys.REGION] = region.reshape(*batch, -1)
-        normalized = self.sampler.sample(self.eps, work, (self.predict, self.action_dim), generator=generator)
+        counts, sampled = None, work
+        if self.candidates is not None:  # K candidate rows per scene, contiguous
+            counts = self.candidates.counts(work[keys.FAILURE_MASK])
+            rows = torch.repeat_interleave(torch.arange(n, device=counts.device), counts)
+            sampled = work[rows]
+            if not isinstance(generator, torch.Generator):
+                generator = [generator[i] for i in rows.tolist()]
+        normalized = self.sampler.sample(self.eps, sampled, (self.predict, self.action_dim), generator=generator)
         chunk = self.action_normalizer.unnormalize(normalized)
         chunk = torch.maximum(torch.minimum(chunk, self.action_high), self.action_low)
+        nonfinite, clipped = self.sampler.last_nonfinite, self.sampler.last_clipped_steps
+        if counts is not None:
+            rank = self.candidates.rank
+            errors = None if rank is None else rank(sampled, self.action_normalizer.normalize(chunk))
+            kept = self.candidates.choose(chunk, counts, work[keys.FAILURE_FEATURES], work[keys.FAILURE_MASK], errors)
+            chunk, nonfinite, clipped = chunk[kept], nonfinite[kept], clipped[kept]
         chunk = chunk.reshape(*batch, *chunk.shape[1:])
         td[keys.ACTION_CHUNK] = chunk
         td[keys.ACTION] = chunk[..., : self.execute, :].clone()
-        td[keys.DIVERGED] = self.sampler.last_nonfinite.reshape(*batch, 1)
-        td[keys.CLIPPED_STEPS] = self.sampler.last_clipped_steps.reshape(*batch, 1)
+        td[keys.DIVERGED] = nonfinite.reshape(*batch, 1)
+        td[keys.CLIPPED_STEPS] = clipped.reshape(*batch, 1)
         return td

@@ -23,7 +23,8 @@ recipe's test evaluation are there; a trained run without results is only evalua
 training continues (``train_run(resume=True)``: finished experts kept, an interrupted one from its
 in-progress checkpoint). Every file is written atomically, so none is ever read half-written. A run folder
 that holds a run of another recipe is refused (nothing on disk is lost) unless ``overwrite``, which
-removes the selected runs and their demonstrations first. ``OUT/timings.json`` keeps each stage's wall
+removes the selected runs and their demonstrations first; one whose recipe differs only in how it samples
+(:data:`SAMPLING_ONLY_SECTIONS`: ``candidates``) keeps its experts and is evaluated again. ``OUT/timings.json`` keeps each stage's wall
 and CPU seconds.
 """
 
@@ -113,8 +114,14 @@ def same_recipe(job: Job) -> bool:
     return path.is_file() and path.read_text() == job.recipe.to_yaml()
 
 
+# Sections that change how a trained run samples, never what it trains: a run that differs from the recipe asked
+# for only there is resumed (every expert kept, its training record unchanged) and evaluated again.
+SAMPLING_ONLY_SECTIONS = ("candidates",)
+
+
 def check_resumable(job: Job) -> None:
-    """Refuse a run folder that holds a run of another recipe (resuming would replace it)."""
+    """Refuse a run folder that holds a run of another recipe (resuming would replace it), unless the two differ
+    only in :data:`SAMPLING_ONLY_SECTIONS`."""
     from ccdp.experts.checkpoint import first_difference
 
     path = job.run / "recipe.yaml"
@@ -124,7 +131,12 @@ def check_resumable(job: Job) -> None:
         stored = yaml.safe_load(path.read_text())
     except yaml.YAMLError:
         stored = None
-    diff = first_difference(stored, yaml.safe_load(job.recipe.to_yaml())) if isinstance(stored, dict) else "unreadable"
+    asked = yaml.safe_load(job.recipe.to_yaml())
+    if isinstance(stored, dict):
+        trained_part = lambda cfg: {k: v for k, v in cfg.items() if k not in SAMPLING_ONLY_SECTIONS}  # noqa: E731
+        if first_difference(trained_part(stored), trained_part(asked)) is None:
+            return
+    diff = first_difference(stored, asked) if isinstance(stored, dict) else "unreadable"
     raise CCDPError(f"{job.run}: holds a run of another recipe ({diff}); pass --overwrite to redo it, or choose "
                     "another --out")
 

@@ -42,12 +42,13 @@ from ccdp.experts import Expert, ExpertView, Normalizer, build_expert
 from ccdp.experts.checkpoint import (CHECKPOINT_FORMAT, atomic_save, check_schedule, plain,
                                      safe_load, tensor_crc, versions, write_json)
 from ccdp.recipe import Recipe, load_recipe
-from ccdp.recovery import feature_normalizer
+from ccdp.recovery import feature_normalizer, synthetic_key_feature
 from ccdp.composers import compose
 from ccdp.diffusion import build_sampler
 from ccdp.failures import FailureMemory
 from ccdp.policy import CCDPPolicy
 from ccdp.regions import RegionSelector, num_regions
+from ccdp.candidates import GRAPH_EXPERT, CandidateSelector, DenoisingRank
 from ccdp.tasks import task_info
 
 #: what a run directory holds besides its demonstrations (a fresh training starts without any of them)
@@ -330,9 +331,26 @@ def build_policy(run: TrainedRun, seed: int = 0) -> CCDPPolicy:
     low, high = info.action_bounds
     memory = FailureMemory(recipe.failures["feature"], failure_feature_dim(recipe), recipe.failures["max_failures"],
                            records=info.cls.memory_records)
+    candidates = _candidate_selector(run, schedule, eps)
     return CCDPPolicy(eps, build_sampler(recipe.sampler, schedule), run.normalizers.action,
                       predict=recipe.horizon.predict, execute=recipe.horizon.execute,
-                      action_low=low, action_high=high, selector=selector, seed=seed, memory=memory)
+                      action_low=low, action_high=high, selector=selector, seed=seed, memory=memory,
+                      candidates=candidates)
+
+
+def _candidate_selector(run: TrainedRun, schedule, graph) -> CandidateSelector | None:
+    """The recipe's ``candidates`` section as a selector (ccdp/candidates.py), or None."""
+    spec, recipe = run.recipe.candidates, run.recipe
+    if spec is None:
+        return None
+    feature, task = recipe.failures["feature"], recipe.task
+    feature_of = (lambda chunks: synthetic_key_feature(feature, chunks, None, task)) if spec["reject"] else None
+    rank = None
+    if spec["keep"] == "likely":
+        expert = graph if spec["expert"] == GRAPH_EXPERT else run.experts[spec["expert"]]
+        rank = DenoisingRank(expert, schedule.alphas_cumprod, spec["noise_levels"])
+    return CandidateSelector(spec["count"], recipe.failures["delta_z"], feature_of, run.normalizers.key_feature,
+                             keep=spec["keep"], rank=rank, when=spec["when"])
 
 
 def _region_frequencies(run: TrainedRun) -> torch.Tensor | None:

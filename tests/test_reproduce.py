@@ -173,6 +173,26 @@ def test_a_run_folder_of_another_recipe_is_refused(reference, recipes, tmp_path,
     assert files(out, RESULTS) == before
 
 
+def test_a_run_that_differs_only_in_its_candidates_keeps_its_experts_and_is_evaluated_again(reference, recipes,
+                                                                                             tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(reference[0], out)
+    changed = tmp_path / "recipes"
+    shutil.copytree(recipes, changed)
+    path = changed / "reach2d" / "ccdp.yaml"
+    path.write_text(path.read_text() + "candidates: {count: 4, keep: likely, expert: graph}\n")
+    run_dir = out / "reach2d" / "ccdp" / "seed0"
+    experts = {p.name: p.read_bytes() for p in (run_dir / "experts").glob("*.pt")}
+    done = run(command(changed, out, "--methods", "ccdp"))
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert {p.name: p.read_bytes() for p in (run_dir / "experts").glob("*.pt")} == experts  # none retrained
+    assert "candidates" in (run_dir / "recipe.yaml").read_text()
+    assert "retrain" not in done.stdout.lower()
+    stage = next(line for line in done.stdout.splitlines() if line.startswith("| reach2d/ccdp/seed0 |"))
+    assert "·" not in stage  # resumed (every expert kept) and evaluated, not reused as finished
+    assert json.loads((run_dir / "results.json").read_text())["episodes"] == 6
+
+
 def test_videos_are_added_to_a_finished_reproduction(reference, recipes, tmp_path):
     """--videos on a finished reproduction redoes nothing and records the first test episode of each run
     (an MP4 and its middle frame as a PNG)."""

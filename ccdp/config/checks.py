@@ -66,6 +66,12 @@ def choice(*options: str) -> Check:
     return check
 
 
+def boolean(value: Any, key: str) -> bool:
+    if not isinstance(value, bool):
+        raise RecipeError(f"must be true or false, got {_describe(value)}", key=key)
+    return value
+
+
 def text(value: Any, key: str) -> str:
     if not isinstance(value, str) or not value:
         raise RecipeError(f"must be a non-empty string, got {_describe(value)}", key=key)

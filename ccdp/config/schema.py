@@ -13,7 +13,7 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
-from ccdp.config.checks import Check, choice, integer, integer_list, mapping, name, number
+from ccdp.config.checks import Check, boolean, choice, integer, integer_list, mapping, name, number
 from ccdp.errors import RecipeError
 
 
@@ -43,6 +43,10 @@ SECTIONS: dict[str, dict[str, tuple[Any, Check]]] = {
     "demos": {"episodes": (200, integer(1))},
     # delta_z here: the squared distance within which a new attempt counts as repeating a recorded failure
     "failures": {"feature": ("action", name), "max_failures": (32, integer(1)), "delta_z": (0.3, number(above=0))},
+    # K chunks per scene, those repeating a failure dropped, one kept (ccdp/candidates.py)
+    "candidates": {"count": (ABSENT, integer(1)), "reject": (True, boolean),
+                   "keep": ("first", choice("first", "likely", "farthest")), "expert": (ABSENT, name),
+                   "noise_levels": (5, integer(1)), "when": ("after_failure", choice("after_failure", "always"))},
     "train": TRAIN,
     "eval": {"episodes": (100, integer(1)), "max_attempts": (ABSENT, integer(1)), "batch_size": (100, integer(1))},
     "selector": {"type": ("region", choice("region")), "regions": ("labels", choice("labels", "grid")),
@@ -66,7 +70,7 @@ RECOVERY = {
 }
 DATA_SOURCES = {"demos": {}, "recovery": RECOVERY}
 TOP_LEVEL_KEYS = ("task", "method", "task_args", "seed", "plugins", "horizon", "demos", "experts", "graph", "failures",
-                  "selector", "diffusion", "sampler", "train", "eval", "quick")
+                  "candidates", "selector", "diffusion", "sampler", "train", "eval", "quick")
 REQUIRED_KEYS = ("task", "experts", "graph")
 EXPERT_KEYS = ("type", "conditions", "condition_dropout", "data", "train", "residual")  # plus the type's own options
 VIEW_KEYS = ("from", "conditions")
@@ -174,6 +178,11 @@ class Recipe:
     @property
     def failures(self) -> dict:
         return self.cfg["failures"]
+
+    @property
+    def candidates(self) -> dict | None:
+        """The ``candidates`` section (ccdp/candidates.py), or None when the recipe draws one chunk per scene."""
+        return self.cfg.get("candidates")
 
     @property
     def selector(self) -> dict | None:

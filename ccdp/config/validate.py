@@ -52,6 +52,8 @@ def validate(cfg: dict, source: str | None) -> Recipe:
     out["graph"] = copy.deepcopy(cfg["graph"])
     _recovery_defaults(out["experts"], out["graph"], out["failures"])
     _check_selector(out)
+    if cfg.get("candidates") is not None:
+        out["candidates"] = _candidates(cfg["candidates"], out)
     out["diffusion"], out["sampler"], schedule = _diffusion(cfg.get("diffusion"), cfg.get("sampler"))
     _check_recovery_samplers(out["experts"], schedule)
     train_keys_have_effect(cfg.get("train"), "train")
@@ -102,6 +104,31 @@ def _horizon(spec: Any, info) -> dict:
         raise RecipeError(f"must be <= horizon.predict ({horizon['predict']}), got {horizon['execute']}",
                           key="horizon.execute")
     return {k: horizon[k] for k in ("history", "predict", "execute")}
+
+
+def _candidates(spec: Any, out: dict) -> dict:
+    """The ``candidates`` section: a count, and a rejection whose key feature follows from the chunk alone."""
+    from ccdp.candidates import FEATURES_FROM_CHUNK, GRAPH_EXPERT
+
+    section = check_section(spec, SECTIONS["candidates"], "candidates")
+    if "count" not in section:
+        raise RecipeError("is required (how many chunks a scene draws)", key="candidates.count")
+    feature = out["failures"]["feature"]
+    if section["reject"] and feature not in FEATURES_FROM_CHUNK:
+        raise RecipeError(f"needs a key feature computable from the chunk alone ({', '.join(FEATURES_FROM_CHUNK)}); "
+                          f"failures.feature is {feature!r} (set reject: false to only rank)", key="candidates.reject")
+    if section["keep"] == "farthest" and not section["reject"]:
+        raise RecipeError("farthest from the failures needs their distances: set reject: true", key="candidates.keep")
+    if (section["keep"] == "likely") != ("expert" in section):
+        raise RecipeError("keep: likely ranks by one expert, and only it does: give expert with keep: likely",
+                          key="candidates.expert")
+    if "expert" in section and section["expert"] not in (*out["experts"], GRAPH_EXPERT):
+        raise RecipeError(f"no expert {section['expert']!r} (experts: {', '.join(out['experts'])}; or "
+                          f"{GRAPH_EXPERT}, the composed graph)", key="candidates.expert")
+    if GRAPH_EXPERT in out["experts"] and section.get("expert") == GRAPH_EXPERT:
+        raise RecipeError(f"{GRAPH_EXPERT!r} names the composed graph here; rename the expert {GRAPH_EXPERT!r}",
+                          key="candidates.expert")
+    return section
 
 
 def _task_dims(info, out: dict) -> TaskDims:

@@ -1,0 +1,145 @@
+"""Candidate chunks (recipe ``candidates``, ccdp/candidates.py): rejection against the failure memory, ranking."""
+
+from pathlib import Path
+
+import pytest
+import torch
+from torchrl.envs import TransformedEnv
+
+from ccdp import keys
+from ccdp.data import record_demos
+from ccdp.errors import RecipeError
+from ccdp.evaluation import episode_metrics
+from ccdp.experts import Normalizer
+from ccdp.failures import FailureMemory
+from ccdp.recipe import load_recipe
+from ccdp.candidates import CandidateSelector, DenoisingRank
+from ccdp.run import TrainedRun, build_policy
+from ccdp.tasks import make_env
+from ccdp.training import Normalizers, build_networks
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def identity_selector(count=3, delta_z=1.0):
+    unit = Normalizer(1).fit(torch.tensor([[-1.0], [1.0]]))  # [-1, 1] -> itself
+    return CandidateSelector(count, delta_z, lambda chunks: chunks.flatten(1), unit)
+
+
+def test_keeps_the_first_candidate_clear_of_every_failure_else_the_farthest():
+    rejection = identity_selector()
+    failures = torch.tensor([[[0.0], [0.0]], [[0.0], [0.9]], [[0.0], [0.0]]])  # [scenes 3, M 2, d_z 1]
+    mask = torch.tensor([[True, False], [True, True], [False, False]])
+    counts = rejection.counts(mask)
+    assert counts.tolist() == [3, 3, 1]
+    chunks = torch.tensor([0.5, 1.2, -2.0,     # scene 0: 0.5 is within 1 of 0; 1.2 is not (first clear one)
+                           0.1, -0.6, 0.8,     # scene 1: all within 1 of {0, 0.9}; -0.6 is farthest
+                           0.0]).reshape(-1, 1, 1)  # scene 2: nothing recorded, its one chunk
+    kept = rejection.choose(chunks, counts, failures, mask)
+    assert kept.tolist() == [1, 4, 6]
+    assert rejection.last_all_repeat.tolist() == [False, True, False]
+    unit = rejection.feature_normalizer
+    farthest = CandidateSelector(3, 1.0, lambda chunks: chunks.flatten(1), unit, keep="farthest")
+    assert farthest.choose(chunks, counts, failures, mask).tolist() == [2, 4, 6]  # -2.0 lies 2 from 0
+    rank = DenoisingRank(torch.nn.Identity(), torch.ones(10))
+    likely = CandidateSelector(3, 1.0, lambda chunks: chunks.flatten(1), unit, keep="likely", rank=rank)
+    errors = torch.tensor([0.0, 0.0, 5.0, 0.0, 0.0, 0.0, 0.0])  # scene 0's -2.0 is clear but less likely
+    assert likely.choose(chunks, counts, failures, mask, errors).tolist() == [1, 4, 6]
+    errors[2] = -1.0  # now the most likely clear candidate
+    assert likely.choose(chunks, counts, failures, mask, errors).tolist() == [2, 4, 6]
+
+
+def reach2d_policy(candidates=None):
+    overrides = ["sampler={type: ddim, steps: 4}"] + ([f"candidates={candidates}"] if candidates else [])
+    recipe = load_recipe(ROOT / "recipes" / "reach2d" / "ccdp.yaml", overrides=overrides)
+    demos, _ = record_demos("reach2d", 8, seed=0, progress=False)
+    env = make_env("reach2d")
+    normalizers = Normalizers.fit(demos, recipe.failures["feature"], (env.action_low, env.action_high))
+    return recipe, normalizers, build_policy(TrainedRun(ROOT, recipe, build_networks(recipe), normalizers), seed=0)
+
+
+def rollout(recipe, policy, scenes, first_episode=0, steps=5):
+    env = TransformedEnv(make_env("reach2d", batch_size=scenes, first_episode=first_episode),
+                         FailureMemory(recipe.failures["feature"], 2, recipe.failures["max_failures"]))
+    return env.rollout(steps, policy, break_when_any_done=False)
+
+
+def test_an_untrained_policy_with_candidates_repeats_no_failure_without_them_it_does():
+    recipe, normalizers, plain = reach2d_policy()
+    _, _, rejecting = reach2d_policy(candidates="{count: 64}")
+    delta_z = recipe.failures["delta_z"]
+    counts = {}
+    for name, policy in (("plain", plain), ("rejecting", rejecting)):
+        metrics = episode_metrics(rollout(recipe, policy, 16), delta_z, normalizers.key_feature)
+        counts[name] = (int(metrics["repeats"].sum()), int(metrics["after_failure"].sum()))
+    assert counts["plain"][0] > 0 and counts["rejecting"][1] > 0  # both met failures; the plain policy repeated
+    assert counts["rejecting"][0] == 0
+
+
+def test_an_episode_draws_the_same_chunks_alone_or_in_a_batch_with_candidates():
+    recipe, _, policy = reach2d_policy(candidates="{count: 8, keep: likely, expert: state, when: always}")
+    alone = rollout(recipe, policy, 1, first_episode=3, steps=3)
+    policy.reseed(0)
+    batch = rollout(recipe, policy, 5, steps=3)
+    assert torch.equal(alone[keys.ACTION_CHUNK][0], batch[keys.ACTION_CHUNK][3])
+
+
+def test_the_ranking_prefers_the_chunk_the_expert_finds_likely():
+    """An exact-score expert of N(0, 0.1² I): its denoising error is lower for a chunk at the mode."""
+    from ccdp.diffusion import NoiseSchedule
+
+    schedule = NoiseSchedule.cosine(100)
+    abar = schedule.alphas_cumprod
+
+    class Gaussian(torch.nn.Module):  # ε*(x_t, t) of data N(0, s² I)
+        in_keys = []
+
+        def forward(self, td):
+            t = td[keys.TIMESTEP]
+            a = abar[t].reshape(-1, 1, 1)
+            td[keys.EPS] = (1 - a).sqrt() * td[keys.NOISY_ACTION] / (a * 0.01 + (1 - a))
+            return td
+
+    from tensordict import TensorDict
+    rank = DenoisingRank(Gaussian(), abar, noise_levels=5)
+    chunks = torch.tensor([[[0.0, 0.0]], [[0.5, -0.5]], [[0.05, 0.0]]])
+    errors = rank(TensorDict({}, batch_size=[3]), chunks)
+    assert errors.argmin() == 0 and errors[1] > errors[2] > errors[0]
+
+
+@pytest.mark.parametrize("value, key, words", [
+    ("{count: 0}", "candidates.count", ">= 1"), ("{count: many}", "candidates.count", "integer"),
+    ("{reject: true}", "candidates.count", "required"),
+    ("{count: 4, keep: likely, expert: critic}", "candidates.expert", "no expert"),
+    ("{count: 4, keep: likely}", "candidates.expert", "give expert"),
+    ("{count: 4, expert: state}", "candidates.expert", "give expert"),
+    ("{count: 4, keep: farthest, reject: false}", "candidates.keep", "reject: true"),
+    ("{count: 4, keep: best}", "candidates.keep", "one of"),
+    ("{count: 4, when: sometimes}", "candidates.when", "one of"), ("{count: 4, reject: 1}", "candidates.reject", "true or false"),
+])
+def test_a_bad_candidates_section_names_the_key(value, key, words):
+    with pytest.raises(RecipeError) as info:
+        load_recipe(ROOT / "recipes" / "reach2d" / "ccdp.yaml", overrides=[f"candidates={value}"])
+    assert info.value.key == key and words in info.value.message
+
+
+def test_the_shipped_door_opening_recipe_keeps_the_chunk_its_graph_finds_most_likely():
+    """recipes/door_opening/ccdp.yaml as the README shows it: candidates: {count: 8, keep: likely, expert: graph}."""
+    recipe = load_recipe(ROOT / "recipes" / "door_opening" / "ccdp.yaml", overrides=["sampler={type: ddim, steps: 2}"])
+    assert recipe.candidates == {"count": 8, "reject": True, "keep": "likely", "expert": "graph", "noise_levels": 5,
+                                 "when": "after_failure"}
+    demos, _ = record_demos("door_opening", 2, seed=0, **recipe.horizon.as_dict(), progress=False)
+    env = make_env("door_opening")
+    normalizers = Normalizers.fit(demos, recipe.failures["feature"], (env.action_low, env.action_high))
+    policy = build_policy(TrainedRun(ROOT, recipe, build_networks(recipe), normalizers), seed=0)
+    assert policy.candidates.rank.expert is policy.eps  # ranked by the composed ε̂, failure terms included
+    memory = FailureMemory(recipe.failures["feature"], 24, recipe.failures["max_failures"])
+    td = TransformedEnv(make_env("door_opening", batch_size=3), memory).reset()
+    failed = torch.zeros(8, 3)  # scene 0 recorded one failed chunk: 8 waypoints at the origin
+    td[keys.FAILURE_FEATURES][0, 0] = failed.flatten()
+    td[keys.FAILURE_MASK][0, 0] = True
+    out = policy(td)
+    assert out[keys.ACTION_CHUNK].shape == (3, 8, 3)
+    z = normalizers.key_feature.normalize
+    distance = (z(out[keys.ACTION_CHUNK][0].flatten()) - z(failed.flatten())).square().sum()
+    assert bool(policy.candidates.last_all_repeat[0]) or distance >= recipe.failures["delta_z"]
