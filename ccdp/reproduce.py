@@ -119,6 +119,16 @@ def same_recipe(job: Job) -> bool:
 SAMPLING_ONLY_SECTIONS = ("candidates",)
 
 
+def _trained_part(cfg: dict) -> dict:
+    """A resolved recipe without its sampling-only sections (at the top and in its ``quick`` section)."""
+    out = {k: v for k, v in cfg.items() if k not in SAMPLING_ONLY_SECTIONS}
+    if isinstance(out.get("quick"), dict):
+        out["quick"] = _trained_part(out["quick"])
+    if not out.get("quick"):  # none, or nothing but sampling-only sections
+        out.pop("quick", None)
+    return out
+
+
 def check_resumable(job: Job) -> None:
     """Refuse a run folder that holds a run of another recipe (resuming would replace it), unless the two differ
     only in :data:`SAMPLING_ONLY_SECTIONS`."""
@@ -132,10 +142,8 @@ def check_resumable(job: Job) -> None:
     except yaml.YAMLError:
         stored = None
     asked = yaml.safe_load(job.recipe.to_yaml())
-    if isinstance(stored, dict):
-        trained_part = lambda cfg: {k: v for k, v in cfg.items() if k not in SAMPLING_ONLY_SECTIONS}  # noqa: E731
-        if first_difference(trained_part(stored), trained_part(asked)) is None:
-            return
+    if isinstance(stored, dict) and first_difference(_trained_part(stored), _trained_part(asked)) is None:
+        return
     diff = first_difference(stored, asked) if isinstance(stored, dict) else "unreadable"
     raise CCDPError(f"{job.run}: holds a run of another recipe ({diff}); pass --overwrite to redo it, or choose "
                     "another --out")

@@ -180,7 +180,8 @@ def test_a_run_that_differs_only_in_its_candidates_keeps_its_experts_and_is_eval
     changed = tmp_path / "recipes"
     shutil.copytree(recipes, changed)
     path = changed / "reach2d" / "ccdp.yaml"
-    path.write_text(path.read_text() + "candidates: {count: 4, keep: likely, expert: graph}\n")
+    path.write_text(path.read_text() + "candidates: {count: 4, keep: likely, expert: graph}\n"
+                    "quick: {candidates: {count: 2}}\n")  # the resolved recipe keeps its quick section too
     run_dir = out / "reach2d" / "ccdp" / "seed0"
     experts = {p.name: p.read_bytes() for p in (run_dir / "experts").glob("*.pt")}
     done = run(command(changed, out, "--methods", "ccdp"))
