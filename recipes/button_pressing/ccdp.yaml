@@ -1,5 +1,7 @@
-# Chosen on the val split (README, issue 10): no variant tried (SMC, Langevin, DDIM, w_z, w_s, recovery δ_z)
-# beat this plain composition beyond its interval, so it stays the paper's; ccdp_paper.yaml is the same recipe.
+# Chosen on the val split (README, issues 10, 11): the paper's composition (no variant tried — SMC, Langevin, DDIM,
+# w_z, w_s, recovery δ_z — beat it beyond its interval; ccdp_paper.yaml is it alone), plus candidate chunks
+# (ccdp/candidates.py): after a failure, 8 presses per scene, those within δ_z of a failed press dropped, the one
+# the composed graph finds most likely kept (val, seed 0: 0.92, 12.49 presses vs 0.90, 14.20 without).
 # CCDP on button_pressing (paper §V-B): ε̂ = prior + w_s·(state − prior) + Σ_failures w_z·(recovery(z_i) − prior).
 # Key feature z = the action (the pressed target). The recovery expert learns, from data synthesized
 # with prior + w_s·(state − prior) (§IV-C), to sample targets further than δ_z from a failed one.
@@ -27,11 +29,13 @@ graph:
     - {expert: state, weight: 1.0}
     - {expert: recovery, foreach: failures, weight: 1.0}
 failures: {feature: action, delta_z: 0.16, max_failures: 30}
+candidates: {count: 8, keep: likely, expert: graph}
 diffusion: {schedule: cosine, steps: 100}
 sampler: {type: ddpm}
 train: {steps: 3000, batch_size: 1024, lr: 1.0e-3}
 eval: {episodes: 100, max_attempts: 30, batch_size: 100}
 quick:
+  candidates: {count: 4}   # val, seed 0: 0.85, 13.45 presses vs 0.82, 15.71 without; 8 would cost 2x the evaluation
   demos: {episodes: 1000}
   train: {steps: 1000}
   experts: {recovery: {train: {steps: 4000}}}

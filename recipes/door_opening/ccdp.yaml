@@ -1,7 +1,8 @@
-# Default CCDP recipe, chosen on the val split (README, issue 10): the composition of the paper with ONE
-# set-conditioned recovery term ε_recovery(a | {z_1 … z_N}) (ccdp/experts/set_recovery.py) instead of one
-# term per failure. The paper's plain composition is ccdp_paper.yaml; ccdp_set.yaml is this recipe under
-# the method name ccdp_set.
+# Default CCDP recipe, chosen on the val split (README, issues 10 and 11): the composition of the paper with
+# ONE set-conditioned recovery term ε_recovery(a | {z_1 … z_N}) (ccdp/experts/set_recovery.py) instead of one
+# term per failure, and candidate chunks (ccdp/candidates.py): after a failure, 8 chunks per scene, those
+# within δ_z of a recorded failure dropped, the one the composed graph finds most likely kept. The paper's
+# plain composition is ccdp_paper.yaml; ccdp_set.yaml is this recipe without candidates.
 # CCDP on door_opening (paper eq. 5):
 #   ε̂ = prior + w_s·(state − prior) + w_h·(history − prior) + Σ_failures w_z·(recovery(z_i) − prior)
 # with w_h = 1 before the first failure and 0 after it (§IV-B: do not follow a failed history).
@@ -33,6 +34,7 @@ graph:
     - {expert: history, weight: {value: 1.0, after_failure: 0.0}}
     - {expert: recovery, weight: {value: 0.0, after_failure: 1.0}}   # one term, once something failed
 failures: {feature: action, delta_z: 0.3, max_failures: 8}
+candidates: {count: 8, keep: likely, expert: graph}   # val, seed 0: 1.00 vs 0.91 without (README)
 diffusion: {schedule: cosine, steps: 100}
 sampler: {type: ddpm}
 train: {steps: 1500, batch_size: 256, lr: 3.0e-3}   # Table I trains 100 epochs of batch 32; we train by steps

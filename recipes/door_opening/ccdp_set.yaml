@@ -1,5 +1,5 @@
 # CCDP with a set-conditioned recovery expert: ε_recovery(a | {z_1 … z_N}) replaces the sum of one term per
-# failure (which leaks as N grows). Otherwise ccdp.yaml.
+# failure (which leaks as N grows). ccdp.yaml without its candidate chunks.
 # CCDP on door_opening (paper eq. 5):
 #   ε̂ = prior + w_s·(state − prior) + w_h·(history − prior) + Σ_failures w_z·(recovery(z_i) − prior)
 # with w_h = 1 before the first failure and 0 after it (§IV-B: do not follow a failed history).

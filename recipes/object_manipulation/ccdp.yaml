@@ -1,7 +1,8 @@
-# Default CCDP recipe, chosen on the val split (README, issue 10): the composition of the paper with ONE
-# set-conditioned recovery term ε_recovery(a | {z_1 … z_N}) (ccdp/experts/set_recovery.py) instead of one
-# term per failure. The paper's plain composition is ccdp_paper.yaml; ccdp_set.yaml is this recipe under
-# the method name ccdp_set.
+# Default CCDP recipe, chosen on the val split (README, issues 10 and 11): the composition of the paper with
+# ONE set-conditioned recovery term ε_recovery(a | {z_1 … z_N}) (ccdp/experts/set_recovery.py) instead of one
+# term per failure, and candidate chunks (ccdp/candidates.py): after a failure, 16 chunks per scene, those
+# whose classified primitive failed already dropped, the one the composed graph finds most likely kept. The
+# paper's plain composition is ccdp_paper.yaml; ccdp_set.yaml is this recipe without candidates.
 task: object_manipulation
 method: ccdp
 seed: 0
@@ -26,6 +27,7 @@ graph:
     - {expert: state, weight: 1.0}
     - {expert: recovery, weight: {value: 0.0, after_failure: 1.0}}   # one term, once something failed
 failures: {feature: primitive, delta_z: 0.5, max_failures: 4}
+candidates: {count: 16, keep: likely, expert: graph}   # val, seed 0: 0.98 (implicit 0.95) vs 0.75 (0.88) without
 diffusion: {schedule: cosine, steps: 100}
 sampler: {type: ddim, steps: 10, eta: 0.0}   # DDIM 10: see the README (val-state label shares; 10x cheaper)
 train: {steps: 1500, batch_size: 256, lr: 3.0e-3}

@@ -1,3 +1,8 @@
+# Default CCDP recipe, chosen on the val split (README, issue 11): the paper's composition below, plus candidate
+# chunks (ccdp/candidates.py): 8 chunks per scene at every placement, the one the state expert finds most likely
+# kept (the key feature, where the cube comes to rest, does not follow from the chunk, so nothing is rejected;
+# the likelihood drops the chunks that release between two baskets). The paper's plain composition is
+# ccdp_paper.yaml.
 # CCDP on object_packing (paper eq. 5, H = 0): ε̂ = prior + w_s·(state − prior) + Σ_failures w_z·(recovery(z_i) − prior)
 # Key feature z = the final state, (x, y) where the cube came to rest (the height is left out: inside a
 # basket it only says how full the basket was, and with it no demonstrated placement lay within delta_z of
@@ -27,6 +32,7 @@ graph:
     - {expert: state, weight: 1.0}
     - {expert: recovery, foreach: failures, weight: 1.0}
 failures: {feature: final_state, delta_z: 0.3, max_failures: 8}
+candidates: {count: 8, reject: false, keep: likely, expert: state, when: always}   # val, seed 0: 0.85 vs 0.42 without
 diffusion: {schedule: cosine, steps: 100}
 sampler: {type: ddpm}
 train: {steps: 4000, batch_size: 1024, lr: 3.0e-3}   # 1000 x 256: 23 % of DP's releases between baskets, 4000 x 1024: 0 % (README)
@@ -34,3 +40,4 @@ eval: {episodes: 100, max_attempts: 20, batch_size: 100}
 quick:
   demos: {episodes: 150}
   train: {steps: 1000, batch_size: 256}   # the former budget, for the quick reproduction's 15 min (README)
+  candidates: null   # quick experts interpolate too much for it to help (test, seed 0: 0 % with or without) and it costs ~6x the evaluation
