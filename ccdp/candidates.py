@@ -6,7 +6,8 @@ demonstrated modes. With ``candidates: {count: K, ...}`` a scene draws K chunks 
 composed graph, its corrector included) in one batched call and keeps one of them:
 
 * ``reject: true`` (default) drops every candidate whose key feature lies within δ_z of a recorded failure
-  (squared distance in the normalized units of ``failures.delta_z``, the repeat-failure metric's own test).
+  (squared distance in the normalized units of ``failures.delta_z``, the repeat-failure metric's own test;
+  ``delta_z:`` in the section sets another radius for the rejection alone).
   This needs a key feature that follows from the chunk alone: ``action`` (the chunk) or ``primitive`` (the
   task's own classifier, tested against the executed primitive); ``final_state`` would need a model of the
   task, and a recipe asking for it is refused (``candidates.reject``).
@@ -25,7 +26,8 @@ composed graph, its corrector included) in one batched call and keeps one of the
 * ``when: after_failure`` (default) draws K only for scenes that have recorded a failure (the others draw
   one chunk, as without candidates); ``when: always`` for every chunk.
 
-Recipe: ``candidates: {count: 8, reject: true, keep: likely, expert: state, noise_levels: 5, when: always}``.
+Recipe: ``candidates: {count: 8, reject: true, keep: likely, expert: state, noise_levels: 5, when: always}``
+(and optionally ``delta_z``).
 
 It uses nothing CCDP's recovery synthesis does not already use (z and δ_z; no region labels, unlike DP*'s
 partition). Noise: scene b's K candidates are drawn one after the other from scene b's own generator, so
@@ -41,13 +43,12 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from ccdp import keys
+from ccdp.config.schema import CHUNK_FEATURES, GRAPH_EXPERT  # noqa: F401 (re-exported: the recipe's vocabulary)
 from ccdp.experts import Normalizer
 
-FEATURES_FROM_CHUNK = ("action", "primitive")
 RANK_NOISE_SEED = 12345  # the fixed stream of the ranking's ξ_t
 WHEN = ("after_failure", "always")
 KEEP = ("first", "likely", "farthest")
-GRAPH_EXPERT = "graph"  # candidates.expert naming the composed graph rather than one expert
 
 
 class DenoisingRank(nn.Module):

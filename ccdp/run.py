@@ -349,7 +349,8 @@ def _candidate_selector(run: TrainedRun, schedule, graph) -> CandidateSelector |
     if spec["keep"] == "likely":
         expert = graph if spec["expert"] == GRAPH_EXPERT else run.experts[spec["expert"]]
         rank = DenoisingRank(expert, schedule.alphas_cumprod, spec["noise_levels"])
-    return CandidateSelector(spec["count"], recipe.failures["delta_z"], feature_of, run.normalizers.key_feature,
+    delta_z = spec.get("delta_z", recipe.failures["delta_z"])
+    return CandidateSelector(spec["count"], delta_z, feature_of, run.normalizers.key_feature,
                              keep=spec["keep"], rank=rank, when=spec["when"])
 
 

@@ -143,3 +143,10 @@ def test_the_shipped_door_opening_recipe_keeps_the_chunk_its_graph_finds_most_li
     z = normalizers.key_feature.normalize
     distance = (z(out[keys.ACTION_CHUNK][0].flatten()) - z(failed.flatten())).square().sum()
     assert bool(policy.candidates.last_all_repeat[0]) or distance >= recipe.failures["delta_z"]
+
+
+def test_the_rejection_radius_is_the_memory_s_unless_the_section_sets_its_own():
+    recipe, _, policy = reach2d_policy(candidates="{count: 4}")
+    assert policy.candidates.delta_z == recipe.failures["delta_z"]
+    _, _, policy = reach2d_policy(candidates="{count: 4, delta_z: 0.05}")
+    assert policy.candidates.delta_z == 0.05

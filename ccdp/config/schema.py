@@ -26,6 +26,8 @@ FAILURE_SET_MASK = "failure_set_mask"  # ... and to which of its slots are fille
 NAME_PATTERN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 MODULE_PATTERN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
 ABSENT = object()  # an option without a default: checked only when given
+CHUNK_FEATURES = ("action", "primitive")  # key features that follow from an action chunk alone (candidates.reject)
+GRAPH_EXPERT = "graph"  # candidates.expert naming the composed graph rather than one expert
 
 # ------------------------------------------------------------------ the schema
 # section -> {option: (default or ABSENT, check)}. Unknown options are errors.
@@ -46,7 +48,8 @@ SECTIONS: dict[str, dict[str, tuple[Any, Check]]] = {
     # K chunks per scene, those repeating a failure dropped, one kept (ccdp/candidates.py)
     "candidates": {"count": (ABSENT, integer(1)), "reject": (True, boolean),
                    "keep": ("first", choice("first", "likely", "farthest")), "expert": (ABSENT, name),
-                   "noise_levels": (5, integer(1)), "when": ("after_failure", choice("after_failure", "always"))},
+                   "noise_levels": (5, integer(1)), "when": ("after_failure", choice("after_failure", "always")),
+                   "delta_z": (ABSENT, number(above=0))},  # the rejection's radius; default: failures.delta_z
     "train": TRAIN,
     "eval": {"episodes": (100, integer(1)), "max_attempts": (ABSENT, integer(1)), "batch_size": (100, integer(1))},
     "selector": {"type": ("region", choice("region")), "regions": ("labels", choice("labels", "grid")),
