@@ -24,7 +24,7 @@ training continues (``train_run(resume=True)``: finished experts kept, an interr
 in-progress checkpoint). Every file is written atomically, so none is ever read half-written. A run folder
 that holds a run of another recipe is refused (nothing on disk is lost) unless ``overwrite``, which
 removes the selected runs and their demonstrations first; one whose recipe differs only in how it samples
-(:data:`SAMPLING_ONLY_SECTIONS`: ``candidates``) keeps its experts and is evaluated again. ``OUT/timings.json`` keeps each stage's wall
+(:data:`SAMPLING_ONLY_SECTIONS`: ``candidates``, ``graph``) keeps its experts and is evaluated again. ``OUT/timings.json`` keeps each stage's wall
 and CPU seconds.
 """
 
@@ -114,9 +114,10 @@ def same_recipe(job: Job) -> bool:
     return path.is_file() and path.read_text() == job.recipe.to_yaml()
 
 
-# Sections that change how a trained run samples, never what it trains: a run that differs from the recipe asked
-# for only there is resumed (every expert kept, its training record unchanged) and evaluated again.
-SAMPLING_ONLY_SECTIONS = ("candidates",)
+# Sections that change how a trained run composes and samples, never what it trains (the graph's base fills the
+# recovery data's defaults, but into the experts section): a run that differs from the recipe asked for only
+# there is resumed (every expert kept, its training record unchanged) and evaluated again.
+SAMPLING_ONLY_SECTIONS = ("candidates", "graph")
 
 
 def _trained_part(cfg: dict) -> dict:

@@ -173,21 +173,26 @@ def test_a_run_folder_of_another_recipe_is_refused(reference, recipes, tmp_path,
     assert files(out, RESULTS) == before
 
 
-def test_a_run_that_differs_only_in_its_candidates_keeps_its_experts_and_is_evaluated_again(reference, recipes,
-                                                                                             tmp_path):
+def test_a_run_that_differs_only_in_its_sampling_keeps_its_experts_and_is_evaluated_again(reference, recipes,
+                                                                                          tmp_path):
+    """Candidates added (at the top and in the quick section, which the resolved recipe keeps) and the graph's
+    foreach term averaged instead of summed: no expert is retrained, the run is evaluated again."""
     out = tmp_path / "out"
     shutil.copytree(reference[0], out)
     changed = tmp_path / "recipes"
     shutil.copytree(recipes, changed)
     path = changed / "reach2d" / "ccdp.yaml"
-    path.write_text(path.read_text() + "candidates: {count: 4, keep: likely, expert: graph}\n"
-                    "quick: {candidates: {count: 2}}\n")  # the resolved recipe keeps its quick section too
+    cfg = yaml.safe_load(path.read_text())
+    cfg["graph"]["terms"][1]["reduce"] = "mean"
+    cfg["candidates"] = {"count": 4, "keep": "likely", "expert": "graph"}
+    cfg["quick"] = {"candidates": {"count": 2}}
+    path.write_text(yaml.safe_dump(cfg, sort_keys=False))
     run_dir = out / "reach2d" / "ccdp" / "seed0"
     experts = {p.name: p.read_bytes() for p in (run_dir / "experts").glob("*.pt")}
     done = run(command(changed, out, "--methods", "ccdp"))
     assert done.returncode == 0, done.stdout + done.stderr
     assert {p.name: p.read_bytes() for p in (run_dir / "experts").glob("*.pt")} == experts  # none retrained
-    assert "candidates" in (run_dir / "recipe.yaml").read_text()
+    assert "candidates" in (run_dir / "recipe.yaml").read_text() and "reduce: mean" in (run_dir / "recipe.yaml").read_text()
     assert "retrain" not in done.stdout.lower()
     stage = next(line for line in done.stdout.splitlines() if line.startswith("| reach2d/ccdp/seed0 |"))
     assert "·" not in stage  # resumed (every expert kept) and evaluated, not reused as finished

@@ -1,7 +1,8 @@
 # Default CCDP recipe, chosen on the val split (README, issue 11): the paper's composition below, plus candidate
 # chunks (ccdp/candidates.py): 8 pours per scene at every step, the one the history expert (which sees the last
-# pour) finds most likely kept. It keeps a leaky recovery term from sending the pour off the cups (training
-# seed 2, quick: val 0.14 -> 0.82). The paper's plain composition is ccdp_paper.yaml.
+# pour) finds most likely kept, and the filled cups' recovery terms averaged (reduce: mean) instead of summed.
+# Both keep a leaky recovery term from sending the pour off the cups (training seed 2, quick: val 0.14 ->
+# 0.82 -> 0.98; seeds 0, 1: 1.00). The paper's plain composition is ccdp_paper.yaml.
 # CCDP on bartender: ε̂ = prior + w_s·(state − prior) + w_h·(history − prior) + Σ_filled w_z·(recovery(z_i) − prior)
 # The memory records the cups already filled (TaskEnv.memory_records = "subgoal"), z = where the pour
 # landed; the recovery expert steers the next pour away from them. The history term stays on (a fill is
@@ -29,7 +30,7 @@ graph:
   terms:
     - {expert: state, weight: 1.0}
     - {expert: history, weight: 1.0}
-    - {expert: recovery, foreach: failures, weight: 1.0}
+    - {expert: recovery, foreach: failures, weight: 1.0, reduce: mean}   # val: seed 2 0.82 -> 0.98 with it (README)
 failures: {feature: final_state, delta_z: 0.3, max_failures: 8}
 candidates: {count: 8, reject: false, keep: likely, expert: history, when: always}   # val (README)
 diffusion: {schedule: cosine, steps: 100}
