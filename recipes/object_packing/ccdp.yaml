@@ -1,5 +1,5 @@
 # Default CCDP recipe, chosen on the val split (README, issue 11): the paper's composition below, plus candidate
-# chunks (ccdp/candidates.py): 8 chunks per scene at every placement, the one the state expert finds most likely
+# chunks (ccdp/candidates.py): 16 chunks per scene at every placement, the one the state expert finds most likely
 # kept (the key feature, where the cube comes to rest, does not follow from the chunk, so nothing is rejected;
 # the likelihood drops the chunks that release between two baskets). The paper's plain composition is
 # ccdp_paper.yaml.
@@ -32,7 +32,7 @@ graph:
     - {expert: state, weight: 1.0}
     - {expert: recovery, foreach: failures, weight: 1.0}
 failures: {feature: final_state, delta_z: 0.3, max_failures: 8}
-candidates: {count: 8, reject: false, keep: likely, expert: state, when: always}   # val, seed 0: 0.85 vs 0.42 without
+candidates: {count: 16, reject: false, keep: likely, expert: state, when: always}   # val, seed 0: 0.98 (K 8: 0.85) vs 0.42 without
 diffusion: {schedule: cosine, steps: 100}
 sampler: {type: ddpm}
 train: {steps: 4000, batch_size: 1024, lr: 3.0e-3}   # 1000 x 256: 23 % of DP's releases between baskets, 4000 x 1024: 0 % (README)
