@@ -219,8 +219,12 @@ class CCDPPolicy(TensorDictModuleBase):
         chunk = torch.maximum(torch.minimum(chunk, self.action_high), self.action_low)
         nonfinite, clipped = self.sampler.last_nonfinite, self.sampler.last_clipped_steps
         if counts is not None:
-            rank = self.candidates.rank
-            errors = None if rank is None else rank(sampled, self.action_normalizer.normalize(chunk))
+            rank, errors = self.candidates.rank, None
+            if rank is not None:  # only the rows of scenes that drew several candidates need a likelihood
+                contested = (counts > 1)[rows]
+                errors = torch.zeros(chunk.shape[0], dtype=chunk.dtype, device=chunk.device)
+                if contested.any():
+                    errors[contested] = rank(sampled[contested], self.action_normalizer.normalize(chunk[contested]))
             kept = self.candidates.choose(chunk, counts, work[keys.FAILURE_FEATURES], work[keys.FAILURE_MASK], errors)
             chunk, nonfinite, clipped = chunk[kept], nonfinite[kept], clipped[kept]
         chunk = chunk.reshape(*batch, *chunk.shape[1:])

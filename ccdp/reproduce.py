@@ -30,9 +30,7 @@ and CPU seconds.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import fcntl
 import hashlib
 import json
 import os
@@ -43,11 +41,11 @@ from pathlib import Path
 import yaml
 
 from ccdp.errors import CCDPError
-from ccdp.experts.checkpoint import atomic_write
+from ccdp.experts.checkpoint import atomic_write, write_json
 from ccdp.report import METHODS, PAPER_TASKS, sort_results, write_report
+from ccdp.stage_times import StageTimes
 
 VIDEOS = "videos"
-STAGES = ("demos", "train", "eval", "video")
 
 
 def default_recipes_dir() -> Path:
@@ -163,77 +161,6 @@ def finished_result(job: Job, seed: int) -> dict | None:
     return result if all(result.get(k) == v for k, v in expected.items()) else None
 
 
-# ------------------------------------------------------------------ stage times
-class StageTimes:
-    """Wall and CPU seconds of every stage, kept in ``OUT/timings.json`` (written atomically after each)."""
-
-    def __init__(self, out: Path):
-        self.path = Path(out) / "timings.json"
-        try:
-            self.stored = json.loads(self.path.read_text())
-        except (OSError, ValueError):
-            self.stored = {}
-        self.now: list[tuple[str, str, str]] = []  # (what, stage, "done" | "reused") in this invocation
-
-    def run(self, what: str, stage: str, work):
-        wall, cpu = time.perf_counter(), time.process_time()
-        value = work()
-        entry = {"wall_s": round(time.perf_counter() - wall, 2), "cpu_s": round(time.process_time() - cpu, 2)}
-        with _locked(self.path):  # a reproduction's task processes (--jobs) share the file: merge, then write
-            try:
-                self.stored = json.loads(self.path.read_text())
-            except (OSError, ValueError):
-                pass
-            self.stored.setdefault(what, {})[stage] = entry
-            _write_json(self.stored, self.path)
-        self.now.append((what, stage, "done"))
-        return value
-
-    def reused(self, what: str, stage: str) -> None:
-        self.now.append((what, stage, "reused"))
-
-    def table(self, elapsed: float | None = None, processes: int = 1) -> str:
-        """Per task: demos, and per run train / eval / video (wall s; '·' = finished before this invocation);
-        ``elapsed``: the invocation's own wall seconds, ``processes``: how many ran the stages side by side."""
-        rows, sums, cpu = [], dict.fromkeys(STAGES, 0.0), 0.0
-        for what in dict.fromkeys(w for w, _, _ in self.now):
-            cells = []
-            for stage in STAGES:
-                status = next((s for w, st, s in self.now if w == what and st == stage), None)
-                if status == "done":
-                    sums[stage] += self.stored[what][stage]["wall_s"]
-                    cpu += self.stored[what][stage]["cpu_s"]
-                cells.append(f"{self.stored[what][stage]['wall_s']:.0f}" if status == "done" else
-                             "·" if status == "reused" else "")
-            rows.append(f"| {what} | " + " | ".join(cells) + " |")
-        head = ["| stage times (wall s) | " + " | ".join(STAGES) + " |", "|---" * (len(STAGES) + 1) + "|"]
-        total = "| total | " + " | ".join(f"{sums[s]:.0f}" for s in STAGES) + " |"
-        if processes > 1:
-            foot = (f"stages: wall {sum(sums.values()):.0f} s and CPU {cpu:.0f} s summed over {processes} processes "
-                    f"side by side; the reproduction took {elapsed:.0f} s")
-        else:
-            foot = f"wall {sum(sums.values()):.0f} s, CPU {cpu:.0f} s (this process, all threads)"
-        return "\n".join(head + rows + [total, "", foot]) + "\n"
-
-
-@contextlib.contextmanager
-def _locked(path: Path):
-    """An exclusive lock beside ``path`` (``flock``) for the read-merge-write of a file several processes share."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path.with_name(path.name + ".lock"), "a") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
-
-
-def _write_json(obj: dict, path: Path) -> None:
-    from ccdp.experts.checkpoint import write_json
-
-    write_json(obj, path)
-
-
 # ------------------------------------------------------------------ shared experts
 class ExpertCache:
     """Content-addressed expert checkpoints of one reproduction: the key of a network is the hash of its
@@ -334,7 +261,7 @@ def run_job(job: Job, demos, meta, seed: int, cache: ExpertCache, times: StageTi
     def evaluation():
         result = evaluate(job.run, int(job.recipe.eval["episodes"]), seed, progress=progress, device=device,
                           workers=workers)
-        _write_json(result, job.run / "results.json")
+        write_json(result, job.run / "results.json")
         return result
     return times.run(job.label, "eval", evaluation)
 
