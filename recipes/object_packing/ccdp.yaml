@@ -40,4 +40,4 @@ eval: {episodes: 100, max_attempts: 20, batch_size: 100}
 quick:
   demos: {episodes: 150}
   train: {steps: 1000, batch_size: 256}   # the former budget, for the quick reproduction's 15 min (README)
-  candidates: null   # quick experts interpolate too much for it to help (test, seed 0: 0 % with or without) and it costs ~6x the evaluation
+  candidates: null   # quick experts interpolate too much for it to help (val, seed 0: 0 % with 16 or without) at ~8x the evaluation
