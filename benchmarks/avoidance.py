@@ -153,10 +153,21 @@ class OraclePolicy(TensorDictModuleBase):
         self.delta_z = float(delta_z)
         self.execute = int(execute)
         self.candidates = int(candidates)
-        self.generator = torch.Generator().manual_seed(int(seed))
+        self.seed = int(seed)
+        self.generator = torch.Generator().manual_seed(self.seed)
         self.fallbacks = 0
         self.in_keys = [keys.FAILURE_FEATURES, keys.FAILURE_MASK]
         self.out_keys = [keys.ACTION, keys.ACTION_CHUNK, keys.DIVERGED]
+
+    @property
+    def device(self) -> torch.device:
+        """Where it samples (``collect_episodes`` places the collector by it)."""
+        return self.chunks.device
+
+    def reseed(self, seed: int) -> None:
+        """Restart the stream (``collect_episodes`` does so before every collection, as for CCDPPolicy)."""
+        self.seed = int(seed)
+        self.generator.manual_seed(self.seed)
 
     @torch.no_grad()
     def forward(self, td: TensorDictBase) -> TensorDictBase:
