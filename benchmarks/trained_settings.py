@@ -1,5 +1,5 @@
 """A trained run under other sampling-side settings (issue 10): success, repeats, attempts, time, and on
-door_opening where each attempt went.
+door_opening and reach2d where each attempt went.
 
 The run's experts stay as trained; ``--set`` overrides the recipe's sampling side only (``sampler``, a
 corrector, graph weights), e.g.::
@@ -17,6 +17,8 @@ demonstration chunk (squared distance in the normalized action space); for N = 0
 mechanisms already failed in the episode it prints the share of attempts that pick a mechanism not yet
 failed, and it counts the attempts on the *true* mechanism that did not open the door, with the travel of
 their last waypoint along the mechanism's opening direction (the door opens at 0.15 m of travel).
+reach2d's breakdown gives, per attempt, the share of targets off every goal disc and of near misses on an
+open goal. ``--oracle`` rolls out the exact avoidance target in the same env instead of the run's policy.
 """
 
 from __future__ import annotations
@@ -86,6 +88,42 @@ def door_breakdown(run, batch, metrics, mechanisms: torch.Tensor) -> list[str]:
     return lines
 
 
+def reach2d_breakdown(batch, metrics, scenario_log) -> list[str]:
+    """Per attempt k = 1, 2, 3: the share of live attempts whose target lies off every goal disc, and of
+    near misses (nearest goal open, not reached); with N recorded failures the renormalized avoidance target
+    weighs the expert's off-goal tail by 1 / (mass left), so this share shows where precision is lost."""
+    from ccdp.tasks.reach2d import GOAL_RADIUS, GOALS
+
+    targets = batch[keys.ACTION][..., -1, :2]  # [B, T, 2] the attempt's target point
+    B, T = targets.shape[:2]
+    distance = torch.cdist(targets.reshape(B * T, 2), torch.as_tensor(GOALS, dtype=targets.dtype)).reshape(B, T, -1)
+    nearest, off = distance.argmin(-1), distance.min(-1).values > GOAL_RADIUS
+    blocked = torch.tensor([[bool(scenario_log[int(batch[keys.EPISODE][i, t])]["blocked"][int(nearest[i, t])])
+                             for t in range(T)] for i in range(B)])
+    reached = batch["next", keys.SUCCESS].reshape(B, T)
+    live = torch.arange(T).expand(B, T) < metrics["attempts"].reshape(B, 1)
+    lines = []
+    for t in range(T):
+        n = int(live[:, t].sum())
+        if n:
+            near_miss = live[:, t] & ~blocked[:, t] & ~reached[:, t]
+            lines.append(f"  attempt {t + 1}: {n:4d} live, off every goal disc {int((off[:, t] & live[:, t]).sum()) / n:.3f}, "
+                         f"near miss on an open goal {int(near_miss.sum()) / n:.3f}")
+    failed = ~metrics["success"].reshape(B).bool()
+    missed = (live & ~blocked & ~reached).any(1)
+    lines.append(f"  failed episodes {int(failed.sum())}, of which with a near miss {int((failed & missed).sum())}")
+    return lines
+
+
+def oracle_policy(run, seed: int):
+    """The exact avoidance target of ``benchmarks/avoidance.py`` over the run's demonstrations."""
+    from avoidance import OraclePolicy
+
+    demos, _ = load_demos(run_demos(run.path), task=run.recipe.task)
+    return OraclePolicy(demos[keys.ACTION_CHUNK], run.normalizers.key_feature, float(run.recipe.failures["delta_z"]),
+                        execute=run.recipe.horizon.execute, seed=seed)
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("run", help="a trained run folder")
@@ -94,6 +132,9 @@ def main(argv=None) -> None:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--oracle", action="store_true",
+                        help="roll out the exact avoidance target instead (a demonstrated chunk drawn uniformly, "
+                             "rejected within δ_z of a failure; benchmarks/avoidance.py) in the run's env")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     run = load_run(args.run)
@@ -101,9 +142,10 @@ def main(argv=None) -> None:
         run = dataclasses.replace(run, recipe=load_recipe(run.path / "recipe.yaml", args.set))
     recipe = run.recipe
     max_steps = int(recipe.eval["max_attempts"]) * int(getattr(task_info(recipe.task).cls, "chunks_per_attempt", 1))
-    policy = build_policy(run, seed=policy_seed(args.seed, args.split))
+    seed = policy_seed(args.seed, args.split)
+    policy = oracle_policy(run, seed) if args.oracle else build_policy(run, seed=seed)
     env = make_eval_env(recipe, args.episodes, seed=args.seed, split=args.split)
-    policy.reseed(policy_seed(args.seed, args.split))
+    policy.reseed(seed)
     start = time.perf_counter()
     batch = collect_episodes(env, policy, max_steps)
     seconds = time.perf_counter() - start
@@ -118,13 +160,15 @@ def main(argv=None) -> None:
     counted = int(metrics["implicit_counted"].sum())
     has_implicit = task_info(recipe.task).has_implicit_objective
     implicit = f"  implicit {int(metrics['implicit_ok'].sum()) / max(counted, 1):.2f}" if has_implicit else ""
-    print(f"{args.run} {' '.join(args.set)}: success {wins / args.episodes:.2f} [{lo:.2f}, {hi:.2f}]  attempts "
+    print(f"{args.run}{' (oracle)' if args.oracle else ''} {' '.join(args.set)}: success {wins / args.episodes:.2f} [{lo:.2f}, {hi:.2f}]  attempts "
           f"{float(metrics['attempts'].float().mean()):.2f}  repeat {int(metrics['repeats'].sum()) / max(after, 1):.2f}"
           f"{implicit}  ({args.episodes} {args.split} episodes, {seconds:.1f} s)")
     if recipe.task == "door_opening":
         log = env.base_env.scenario_log
         mechanisms = torch.tensor([int(log[i]["mechanism"]) for i in range(args.episodes)])
         print("\n".join(door_breakdown(run, batch, metrics, mechanisms)))
+    if recipe.task == "reach2d":
+        print("\n".join(reach2d_breakdown(batch, metrics, env.base_env.scenario_log)))
     env.close()
 
 

@@ -9,9 +9,11 @@ experts:
 graph: policy
 diffusion: {schedule: cosine, steps: 100}
 sampler: {type: ddpm}
-train: {steps: 3000, batch_size: 256, lr: 1.0e-2}
+# 6000 steps, quick and full (was 3000 / 2000 quick): val, CCDP seed 0, 1000 episodes: 0.86 vs 0.82 at 2000 —
+# the shorter training left 1.7 % of first targets off every goal disc, a tail the avoidance renormalizes
+# to 8.8 % by the third attempt (README, reach2d). Every reach2d method trains as long.
+train: {steps: 6000, batch_size: 256, lr: 1.0e-2}
 eval: {episodes: 100, max_attempts: 3, batch_size: 100}
 quick:
   demos: {episodes: 200}
-  train: {steps: 2000}
   eval: {episodes: 100}
