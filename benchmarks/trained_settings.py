@@ -18,7 +18,8 @@ mechanisms already failed in the episode it prints the share of attempts that pi
 failed, and it counts the attempts on the *true* mechanism that did not open the door, with the travel of
 their last waypoint along the mechanism's opening direction (the door opens at 0.15 m of travel).
 reach2d's breakdown gives, per attempt, the share of targets off every goal disc and of near misses on an
-open goal. ``--oracle`` rolls out the exact avoidance target in the same env instead of the run's policy.
+open goal. ``--oracle`` rolls out the exact avoidance target in the same env instead of the run's policy;
+``--noise-streams K`` rolls the same scenarios out again under K policy-noise streams.
 """
 
 from __future__ import annotations
@@ -135,6 +136,9 @@ def main(argv=None) -> None:
     parser.add_argument("--oracle", action="store_true",
                         help="roll out the exact avoidance target instead (a demonstrated chunk drawn uniformly, "
                              "rejected within δ_z of a failure; benchmarks/avoidance.py) in the run's env")
+    parser.add_argument("--noise-streams", type=int, default=1, metavar="K",
+                        help="also roll the same scenarios out under K policy-noise streams (the protocol's "
+                             "and K-1 others) and print the success of each, with mean ± std")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     run = load_run(args.run)
@@ -170,6 +174,24 @@ def main(argv=None) -> None:
     if recipe.task == "reach2d":
         print("\n".join(reach2d_breakdown(batch, metrics, env.base_env.scenario_log)))
     env.close()
+    if args.noise_streams > 1:
+        rates = [noise_stream_success(run, policy, args, max_steps, seed + STREAM_STRIDE * k)
+                 for k in range(args.noise_streams)]
+        spread = torch.tensor(rates)
+        print(f"  {args.noise_streams} policy-noise streams on these scenarios: {' '.join(f'{r:.2f}' for r in rates)}"
+              f"  mean {float(spread.mean()):.3f} ± {float(spread.std()):.3f} (the first is the protocol's)")
+
+
+STREAM_STRIDE = 7919  # policy seeds of the extra noise streams: the protocol's + 7919·k
+
+
+def noise_stream_success(run, policy, args, max_steps: int, stream_seed: int) -> float:
+    """Success over the same scenarios with the policy's noise drawn from ``stream_seed``."""
+    env = make_eval_env(run.recipe, args.episodes, seed=args.seed, split=args.split)
+    policy.reseed(stream_seed)
+    batch = collect_episodes(env, policy, max_steps)
+    env.close()
+    return float(batch["next", keys.SUCCESS].reshape(args.episodes, -1).any(-1).float().mean())
 
 
 if __name__ == "__main__":
