@@ -175,8 +175,8 @@ def main(argv=None) -> None:
         print("\n".join(reach2d_breakdown(batch, metrics, env.base_env.scenario_log)))
     env.close()
     if args.noise_streams > 1:
-        rates = [noise_stream_success(run, policy, args, max_steps, seed + STREAM_STRIDE * k)
-                 for k in range(args.noise_streams)]
+        rates = [wins / args.episodes] + [noise_stream_success(run, policy, args, max_steps, seed + STREAM_STRIDE * k)
+                                          for k in range(1, args.noise_streams)]
         spread = torch.tensor(rates)
         print(f"  {args.noise_streams} policy-noise streams on these scenarios: {' '.join(f'{r:.2f}' for r in rates)}"
               f"  mean {float(spread.mean()):.3f} ± {float(spread.std()):.3f} (the first is the protocol's)")
