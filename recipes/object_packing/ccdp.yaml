@@ -1,6 +1,6 @@
 # Default CCDP recipe, chosen on the val split (README, issue 11): the paper's composition below, plus candidate
-# chunks (ccdp/candidates.py): 16 chunks per scene at every placement, the one the state expert finds most likely
-# kept (the key feature, where the cube comes to rest, does not follow from the chunk, so nothing is rejected;
+# chunks (ccdp/candidates.py): 16 chunks per scene at every placement, the one the composed graph finds most
+# likely kept (the key feature, where the cube comes to rest, does not follow from the chunk, so nothing is rejected;
 # the likelihood drops the chunks that release between two baskets). The paper's plain composition is
 # ccdp_paper.yaml.
 # CCDP on object_packing (paper eq. 5, H = 0): ε̂ = prior + w_s·(state − prior) + Σ_failures w_z·(recovery(z_i) − prior)
@@ -32,7 +32,9 @@ graph:
     - {expert: state, weight: 1.0}
     - {expert: recovery, foreach: failures, weight: 1.0}
 failures: {feature: final_state, delta_z: 0.3, max_failures: 8}
-candidates: {count: 16, reject: false, keep: likely, expert: state, when: always}   # val, seed 0: 0.98 (K 8: 0.85) vs 0.42 without
+# val, training seeds 0 / 1 / 2: graph 0.99 / 0.89 / 0.93 against state 0.98 / — / 0.72 (seed 2's summed recovery
+# terms leak into a full basket, which the state expert, blind to the failures, ranks first); 0.42 without (seed 0)
+candidates: {count: 16, reject: false, keep: likely, expert: graph, when: always}
 diffusion: {schedule: cosine, steps: 100}
 sampler: {type: ddpm}
 train: {steps: 4000, batch_size: 1024, lr: 3.0e-3}   # 1000 x 256: 23 % of DP's releases between baskets, 4000 x 1024: 0 % (README)
