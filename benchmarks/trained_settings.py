@@ -125,6 +125,17 @@ def oracle_policy(run, seed: int):
                         execute=run.recipe.horizon.execute, seed=seed)
 
 
+def metrics_of(run, batch) -> dict:
+    """Per-episode metrics of a rollout, as ``ccdp eval`` measures them (DP*'s repeats: in action space)."""
+    recipe = run.recipe
+    feature = normalized_feature(recipe)
+    z_norm = run.normalizers.key_feature
+    if task_info(recipe.task).key_feature_dims(recipe.horizon.predict).get(feature) != z_norm.low.shape[-1]:
+        z_norm = None
+    return episode_metrics(batch, float(recipe.failures["delta_z"]), z_norm, feature,
+                           implicit_scope=task_info(recipe.task).cls.implicit_scope)
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("run", help="a trained run folder")
@@ -153,12 +164,7 @@ def main(argv=None) -> None:
     start = time.perf_counter()
     batch = collect_episodes(env, policy, max_steps)
     seconds = time.perf_counter() - start
-    feature = normalized_feature(recipe)  # as ccdp eval measures repeats (DP*: in action space)
-    z_norm = run.normalizers.key_feature
-    if task_info(recipe.task).key_feature_dims(recipe.horizon.predict).get(feature) != z_norm.low.shape[-1]:
-        z_norm = None
-    metrics = episode_metrics(batch, float(recipe.failures["delta_z"]), z_norm, feature,
-                              implicit_scope=task_info(recipe.task).cls.implicit_scope)
+    metrics = metrics_of(run, batch)
     wins, after = int(metrics["success"].sum()), int(metrics["after_failure"].sum())
     lo, hi = wilson_interval(wins, args.episodes)
     counted = int(metrics["implicit_counted"].sum())
@@ -191,7 +197,7 @@ def noise_stream_success(run, policy, args, max_steps: int, stream_seed: int) ->
     policy.reseed(stream_seed)
     batch = collect_episodes(env, policy, max_steps)
     env.close()
-    return float(batch["next", keys.SUCCESS].reshape(args.episodes, -1).any(-1).float().mean())
+    return float(metrics_of(run, batch)["success"].float().mean())
 
 
 if __name__ == "__main__":
