@@ -99,8 +99,9 @@ def reach2d_breakdown(batch, metrics, scenario_log) -> list[str]:
     B, T = targets.shape[:2]
     distance = torch.cdist(targets.reshape(B * T, 2), torch.as_tensor(GOALS, dtype=targets.dtype)).reshape(B, T, -1)
     nearest, off = distance.argmin(-1), distance.min(-1).values > GOAL_RADIUS
-    blocked = torch.tensor([[bool(scenario_log[int(batch[keys.EPISODE][i, t])]["blocked"][int(nearest[i, t])])
-                             for t in range(T)] for i in range(B)])
+    episodes, row = batch[keys.EPISODE].reshape(B, T).unique(return_inverse=True)  # a row may start a new episode
+    lids = torch.tensor([list(map(bool, scenario_log[int(e)]["blocked"])) for e in episodes])  # [episodes, goals]
+    blocked = lids[row, nearest]
     reached = batch["next", keys.SUCCESS].reshape(B, T)
     live = torch.arange(T).expand(B, T) < metrics["attempts"].reshape(B, 1)
     lines = []
