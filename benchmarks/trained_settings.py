@@ -17,6 +17,8 @@ demonstration chunk (squared distance in the normalized action space); for N = 0
 mechanisms already failed in the episode it prints the share of attempts that pick a mechanism not yet
 failed, and it counts the attempts on the *true* mechanism that did not open the door, with the travel of
 their last waypoint along the mechanism's opening direction (the door opens at 0.15 m of travel).
+object_packing's counts the failed placements per episode by kind (onto a full basket, off every basket)
+and those whose release point lay within δ_z of an earlier failure (what ``candidates.reject`` drops).
 reach2d's breakdown gives, per attempt, the share of targets off every goal disc and of near misses on an
 open goal. ``--oracle`` rolls out the exact avoidance target in the same env instead of the run's policy;
 ``--noise-streams K`` rolls the same scenarios out again under K policy-noise streams.
@@ -117,6 +119,35 @@ def reach2d_breakdown(batch, metrics, scenario_log) -> list[str]:
     return lines
 
 
+def packing_breakdown(batch, metrics, delta_z: float, z_norm) -> list[str]:
+    """OP's failed placements by kind, for the episodes that packed all twelve and for those that did not:
+    onto a full basket (the cube rests over a shaft, above the rim), or off every basket; and how many of them
+    the candidates' rejection could have caught (the chunk's release point, ``predict_final_state``, within
+    δ_z of a failure recorded before it)."""
+    from ccdp.tasks.object_packing import BASKETS, INTERIOR_HALF, ObjectPacking
+
+    B, T = batch.batch_size
+    nxt = batch["next"]
+    live = torch.arange(T).expand(B, T) < metrics["attempts"].reshape(B, 1)
+    failed = live & nxt[keys.FAILURE].reshape(B, T).bool()
+    final = nxt[keys.FINAL_STATE].reshape(B, T, -1)
+    on_basket = ((final[..., None, :2] - torch.as_tensor(BASKETS, dtype=final.dtype)).abs() < INTERIOR_HALF).all(-1).any(-1)
+    release = torch.as_tensor(ObjectPacking.predict_final_state(batch[keys.ACTION_CHUNK].double().numpy()),
+                              dtype=final.dtype).reshape(B, T, -1)
+    earlier = torch.tril(torch.ones(T, T, dtype=torch.bool), diagonal=-1) & failed.unsqueeze(1)  # [B, j, i]
+    caught = (torch.cdist(z_norm.normalize(release), z_norm.normalize(final)).square() < delta_z) & earlier
+    catchable = failed & caught.any(-1)
+    lines = []
+    for name, rows in (("packed all", metrics["success"].bool()), ("did not", ~metrics["success"].bool())):
+        n = int(rows.sum())
+        if n:
+            per = lambda m: float((m & rows.unsqueeze(1)).sum()) / n  # noqa: E731
+            lines.append(f"  {name}: {n:3d} episodes, failures per episode: onto a full basket "
+                         f"{per(failed & on_basket):.2f}, off every basket {per(failed & ~on_basket):.2f}; "
+                         f"release point within δ_z of an earlier failure {per(catchable):.2f}")
+    return lines
+
+
 def oracle_policy(run, seed: int):
     """The exact avoidance target of ``benchmarks/avoidance.py`` over the run's demonstrations."""
     from avoidance import OraclePolicy
@@ -180,6 +211,8 @@ def main(argv=None) -> None:
         print("\n".join(door_breakdown(run, batch, metrics, mechanisms)))
     if recipe.task == "reach2d":
         print("\n".join(reach2d_breakdown(batch, metrics, env.base_env.scenario_log)))
+    if recipe.task == "object_packing":
+        print("\n".join(packing_breakdown(batch, metrics, float(recipe.failures["delta_z"]), run.normalizers.key_feature)))
     env.close()
     if args.noise_streams > 1:
         rates = [wins / args.episodes] + [noise_stream_success(run, policy, args, max_steps, seed + STREAM_STRIDE * k)

@@ -8,9 +8,10 @@ composed graph, its corrector included) in one batched call and keeps one of the
 * ``reject: true`` (default) drops every candidate whose key feature lies within δ_z of a recorded failure
   (squared distance in the normalized units of ``failures.delta_z``, the repeat-failure metric's own test;
   ``delta_z:`` in the section sets another radius for the rejection alone).
-  This needs a key feature that follows from the chunk alone: ``action`` (the chunk) or ``primitive`` (the
-  task's own classifier, tested against the executed primitive); ``final_state`` would need a model of the
-  task, and a recipe asking for it is refused (``candidates.reject``).
+  This needs a key feature that follows from the chunk alone (``TaskEnv.chunk_features()``): ``action`` (the
+  chunk), ``primitive`` (the task's own classifier, tested against the executed primitive) or
+  ``final_state`` where the task models it (``predict_final_state``, e.g. OP's release point, tested against
+  the settled physics); a recipe asking for another is refused (``candidates.reject``).
 * ``keep`` says which of the candidates left is executed:
   - ``first`` (default): the first one drawn (without rejection, the plain sampler's chunk);
   - ``likely``: the most likely under ``expert`` (an expert's name, or ``graph``: the recipe's composed ε̂
@@ -43,7 +44,7 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from ccdp import keys
-from ccdp.config.schema import CHUNK_FEATURES, GRAPH_EXPERT  # noqa: F401 (re-exported: the recipe's vocabulary)
+from ccdp.config.schema import GRAPH_EXPERT  # noqa: F401 (re-exported: the recipe's vocabulary)
 from ccdp.experts import Normalizer
 
 RANK_NOISE_SEED = 12345  # the fixed stream of the ranking's ξ_t

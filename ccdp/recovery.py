@@ -26,8 +26,8 @@ observations normalized by their range over the demonstrations.
 
 Key features of synthesized actions: ``action`` is the action chunk itself;
 ``final_state`` is looked up from the demonstrations (the final state of the
-demonstration whose chunk is nearest to the synthesized one) since no model
-of the task is learned; ``primitive`` is the one-hot label the task's own
+demonstration whose chunk is nearest to the synthesized one), so the synthesis
+needs no model of the task; ``primitive`` is the one-hot label the task's own
 deterministic classifier (``TaskEnv.classify_primitive(chunk)``, tested against
 the primitive the physics executed) gives the chunk.
 """
@@ -45,23 +45,31 @@ from ccdp.experts import Expert, Normalizer
 from ccdp.tasks import task_class
 
 
-def synthetic_key_feature(name: str, chunks: torch.Tensor, demos: TensorDict, task: str | None = None) -> torch.Tensor:
-    """z(a) [M, d_z] of action chunks ``chunks`` [M, L, d_a] (env units) without executing them."""
+def synthetic_key_feature(name: str, chunks: torch.Tensor, demos: TensorDict | None,
+                          task: str | None = None) -> torch.Tensor:
+    """z(a) [M, d_z] of action chunks ``chunks`` [M, L, d_a] (env units) without executing them.
+
+    ``final_state`` comes from the demonstrations when they are given (the synthesis), else from the task's
+    model of where a chunk ends (``TaskEnv.predict_final_state``; the candidates' rejection).
+    """
     if name == "action":
         return chunks.flatten(1)
-    if name == "final_state":
+    if name == "final_state" and demos is not None:
         reference = demos[keys.ACTION_CHUNK].flatten(1)
         nearest = torch.cdist(chunks.flatten(1), reference).argmin(dim=1)
         return demos[keys.FINAL_STATE][nearest]
-    if name == "primitive":
-        cls = task_class(task) if task is not None else None
-        if cls is None or not cls.num_primitives or not hasattr(cls, "classify_primitive"):
-            raise RecipeError(f"key feature 'primitive' needs a task with a primitive classifier "
-                              f"(task {task!r} has none)", key="failures.feature")
-        labels = torch.as_tensor([cls.classify_primitive(c) for c in chunks.double().numpy()], dtype=torch.long)
-        return torch.nn.functional.one_hot(labels, cls.num_primitives).to(chunks.dtype)
-    raise RecipeError(f"key feature '{name}' cannot be computed for synthesized actions "
-                      "(use action, final_state or primitive)", key="failures.feature")
+    if name not in ("primitive", "final_state"):
+        raise RecipeError(f"key feature '{name}' cannot be computed for synthesized actions "
+                          "(use action, final_state or primitive)", key="failures.feature")
+    cls = task_class(task) if task is not None else None
+    if cls is None or name not in cls.chunk_features() or (name == "primitive" and not cls.num_primitives):
+        model = "a primitive classifier" if name == "primitive" else "a model of the final state"
+        raise RecipeError(f"key feature {name!r} of a chunk alone needs a task with {model} "
+                          f"(task {task!r} has none)", key="failures.feature")
+    if name == "final_state":
+        return torch.as_tensor(cls.predict_final_state(chunks.double().numpy()), dtype=chunks.dtype)
+    labels = torch.as_tensor([cls.classify_primitive(c) for c in chunks.double().numpy()], dtype=torch.long)
+    return torch.nn.functional.one_hot(labels, cls.num_primitives).to(chunks.dtype)
 
 
 def feature_normalizer(name: str, demos: TensorDict, action_normalizer: Normalizer,

@@ -150,3 +150,27 @@ def test_the_rejection_radius_is_the_memory_s_unless_the_section_sets_its_own():
     assert policy.candidates.delta_z == recipe.failures["delta_z"]
     _, _, policy = reach2d_policy(candidates="{count: 4, delta_z: 0.05}")
     assert policy.candidates.delta_z == 0.05
+
+
+def test_object_packing_candidates_with_reject_drop_a_release_where_a_placement_failed():
+    """recipes/object_packing/ccdp.yaml with ``candidates.reject=true`` (README, Recipes): its candidates drop every
+    chunk whose release point (OP's model of where the cube ends: the key feature final_state) lies within δ_z of
+    a recorded failure."""
+    recipe = load_recipe(ROOT / "recipes" / "object_packing" / "ccdp.yaml",
+                         overrides=["sampler={type: ddim, steps: 2}", "candidates.reject=true"])
+    assert recipe.candidates["reject"] and recipe.failures["feature"] == "final_state"
+    demos, _ = record_demos("object_packing", 2, seed=0, **recipe.horizon.as_dict(), progress=False)
+    env = make_env("object_packing")
+    normalizers = Normalizers.fit(demos, recipe.failures["feature"], (env.action_low, env.action_high))
+    policy = build_policy(TrainedRun(ROOT, recipe, build_networks(recipe), normalizers), seed=0)
+    td = TransformedEnv(make_env("object_packing", batch_size=4), FailureMemory("final_state", 2, 8)).reset()
+    chosen = policy(td.clone())[keys.ACTION_CHUNK]  # no failure yet
+    failed = torch.as_tensor(env.predict_final_state(chosen.double().numpy()), dtype=torch.float32)
+    td[keys.FAILURE_FEATURES][:, 0] = failed  # each scene's chosen chunk failed where it released
+    td[keys.FAILURE_MASK][:, 0] = True
+    policy.reseed(0)  # the same noise: the same candidates are drawn again
+    again = policy(td)[keys.ACTION_CHUNK]
+    rest = torch.as_tensor(env.predict_final_state(again.double().numpy()), dtype=torch.float32)
+    z = normalizers.key_feature.normalize
+    assert not policy.candidates.last_all_repeat.any()
+    assert ((z(rest) - z(failed)).square().sum(-1) >= recipe.failures["delta_z"]).all()

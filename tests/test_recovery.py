@@ -185,3 +185,18 @@ def test_zero_failures_sample_exactly_as_the_failure_free_graph(tiny):
     changed = _policy(tiny, GRAPH_WITH_FAILURES, seed=11)(failed)
     assert not torch.equal(changed[keys.ACTION_CHUNK][0], without[keys.ACTION_CHUNK][0])
     assert torch.equal(changed[keys.ACTION_CHUNK][1:], without[keys.ACTION_CHUNK][1:])
+
+
+def test_a_chunk_s_key_feature_comes_from_the_demos_or_from_the_task_s_model():
+    """final_state of synthesized chunks: the nearest demonstration's; of a chunk alone (no demos, the candidates'
+    rejection): the task's model where it has one (OP: the release point), else refused naming the key."""
+    from ccdp.recovery import synthetic_key_feature
+
+    chunks = torch.rand(5, 8, 3)
+    demos = TensorDict({keys.ACTION_CHUNK: chunks.flip(0), keys.FINAL_STATE: torch.arange(10.0).view(5, 2)}, [5])
+    assert torch.equal(synthetic_key_feature("final_state", chunks, demos), demos[keys.FINAL_STATE].flip(0))
+    assert torch.equal(synthetic_key_feature("final_state", chunks, None, "object_packing"), chunks[:, -1, :2])
+    for name, task in (("final_state", "door_opening"), ("primitive", "button_pressing")):
+        with pytest.raises(RecipeError) as info:
+            synthetic_key_feature(name, chunks, None, task)
+        assert info.value.key == "failures.feature" and repr(task) in info.value.message

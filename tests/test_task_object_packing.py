@@ -348,3 +348,23 @@ def test_key_feature_of_a_full_basket_failure_covers_that_basket_only():
     distance = (norm.normalize(finals)[:, None] - z_fail[None]).square().sum(-1).numpy()  # [demos, baskets]
     same = modes[:, None] == np.arange(op.NUM_BASKETS)[None]
     assert (distance[same] < 0.3).all() and (distance[~same] > 0.3).all()
+
+
+def test_predicted_final_state_is_where_the_physics_leaves_the_cube():
+    """OP's model of the task (``predict_final_state``: the release point) against the settled physics: over a
+    free basket, a full basket's stack and the bare table it names the same basket and lies within the shaft's
+    play (a cube does not always drop straight: measured over 300 random chunks, at most 3.8 cm)."""
+    env = op.ObjectPacking(batch_size=op.NUM_BASKETS + 1, seed=15)
+    td = env.reset()
+    fill(env, 1, (0, op.CAPACITY, 0))  # scene 1's basket 1 is full
+    targets = [op.BASKETS[0] + (0.01, -0.008), op.BASKETS[1], op.BASKETS[2] + (-0.005, 0.01), (0.20, 0.25)]
+    chunks = np.stack([chunk_to(env, i, xy) for i, xy in enumerate(targets)])
+    predicted = op.ObjectPacking.predict_final_state(chunks)
+    np.testing.assert_allclose(predicted, np.stack(targets))
+    nxt = step(env, td, chunks)
+    assert [env.last[i].verdict for i in range(4)] == ["packed", "above_rim", "packed", "off_basket"]
+    final = nxt[keys.FINAL_STATE].numpy()
+    for i in range(4):
+        np.testing.assert_array_equal(op.over_shaft(predicted[i]), op.over_shaft(final[i]))
+    assert np.linalg.norm(predicted - final, axis=1).max() < op.INTERIOR_HALF
+    assert op.ObjectPacking.chunk_features() == ("action", "final_state")

@@ -26,7 +26,6 @@ FAILURE_SET_MASK = "failure_set_mask"  # ... and to which of its slots are fille
 NAME_PATTERN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 MODULE_PATTERN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
 ABSENT = object()  # an option without a default: checked only when given
-CHUNK_FEATURES = ("action", "primitive")  # key features that follow from an action chunk alone (candidates.reject)
 GRAPH_EXPERT = "graph"  # candidates.expert naming the composed graph rather than one expert
 
 # ------------------------------------------------------------------ the schema

@@ -15,7 +15,7 @@ from ccdp.config.checks import (_describe, first_line, integer, mapping, resolve
                                train_keys_have_effect)
 from ccdp.errors import CCDPError, RecipeError
 
-from ccdp.config.schema import (CHUNK_FEATURES, FAILURE, FAILURE_SET, FAILURE_SET_CONDITION, FAILURE_SET_MASK,
+from ccdp.config.schema import (FAILURE, FAILURE_SET, FAILURE_SET_CONDITION, FAILURE_SET_MASK,
                                 GRAPH_EXPERT, MODULE_PATTERN, OBSERVATION, REGION, REQUIRED_KEYS, SECTIONS,
                                 TOP_LEVEL_KEYS, TRAIN, Recipe, TaskDims, check_section)
 
@@ -112,10 +112,11 @@ def _candidates(spec: Any, out: dict) -> dict:
     section = check_section(spec, SECTIONS["candidates"], "candidates")
     if "count" not in section:
         raise RecipeError("is required (how many chunks a scene draws)", key="candidates.count")
-    feature = out["failures"]["feature"]
-    if section["reject"] and feature not in CHUNK_FEATURES:
-        raise RecipeError(f"needs a key feature computable from the chunk alone ({', '.join(CHUNK_FEATURES)}); "
-                          f"failures.feature is {feature!r} (set reject: false to only rank)", key="candidates.reject")
+    feature, computable = out["failures"]["feature"], _task_info(out["task"]).chunk_features
+    if section["reject"] and feature not in computable:
+        raise RecipeError(f"needs a key feature computable from the chunk alone (task {out['task']!r}: "
+                          f"{', '.join(computable)}); failures.feature is {feature!r} (set reject: false to only "
+                          "rank)", key="candidates.reject")
     if section["keep"] == "farthest" and not section["reject"]:
         raise RecipeError("farthest from the failures needs their distances: set reject: true", key="candidates.keep")
     if (section["keep"] == "likely") != ("expert" in section):

@@ -69,6 +69,11 @@ class TaskEnv(EnvBase):
         memory_records ("failure": the failure memory records failed
         attempts; "subgoal": it records the attempts that reached a sub-goal,
         e.g. a filled cup to avoid afterwards).
+
+    Optional models of the task, as static methods (they make a key feature computable from an action
+    chunk alone, e.g. for ``candidates.reject``; see :meth:`chunk_features`): ``classify_primitive(chunk)``
+    -> the primitive's label, ``predict_final_state(chunks [..., L, d_a])`` -> the final state [..., d_f]
+    the chunks would reach. Each is tested against the executed physics in the task's tests.
     """
 
     name: ClassVar[str] = ""
@@ -90,6 +95,12 @@ class TaskEnv(EnvBase):
     memory_records: ClassVar[str] = "failure"
     demo_args: ClassVar[dict] = {}  # task_args under which the demonstrator records
     substeps: ClassVar[int] = 100  # physics steps per waypoint of the default controller
+
+    @classmethod
+    def chunk_features(cls) -> tuple[str, ...]:
+        """The key features an action chunk determines alone: the chunk itself, and those the task models."""
+        models = {"primitive": "classify_primitive", "final_state": "predict_final_state"}
+        return ("action", *(name for name, model in models.items() if hasattr(cls, model)))
 
     def __init__(
         self,

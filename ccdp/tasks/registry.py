@@ -74,6 +74,10 @@ class TaskInfo:
         return self.cls.key_feature_dims(predict)
 
     @property
+    def chunk_features(self) -> tuple[str, ...]:
+        return self.cls.chunk_features()
+
+    @property
     def key_features(self) -> dict[str, int]:
         return self.cls.key_feature_dims(self.cls.default_predict)
 

@@ -1,5 +1,6 @@
 # expect: candidates.reject
-task: object_packing
+# (door opening has no model of where a chunk leaves the door: final_state needs the physics)
+task: door_opening
 horizon: {history: 0, predict: 8, execute: 8}
 failures: {feature: final_state, delta_z: 0.3}
 candidates: {count: 8}

@@ -32,6 +32,10 @@ basket), and 25-68 % of the pairs of placements into the *same* basket were fart
 so the recovery synthesis kept them as "recoveries" and the recovery expert learned to go back into
 the failed basket. With (x, y) a hole covers its basket and no same-basket pair is "far".
 
+Predicted final state (``predict_final_state(chunks)``, a model of the task): the chunk's release
+point, its last waypoint's (x, y); it lets ``candidates: {reject: true}`` drop a chunk headed for a
+basket that already failed (measured against the physics in the tests).
+
 Outcome per attempt: a packed cube is a sub-goal (``subgoal_reached=True, attempt_over=True``;
 ``success`` only when all cubes are packed, which ends the episode); a failed placement has
 ``success=False`` (a failure, recorded by the failure memory). ``num_subgoals`` = 12.
@@ -56,6 +60,7 @@ from ccdp.tasks.object_packing.env import ObjectPacking  # noqa: F401  (register
 from ccdp.tasks.object_packing.geometry import (ACTION_HIGH, ACTION_LOW, AREA_HIGH, AREA_LOW,  # noqa: F401
                                                 BASKET_DISTANCES, BASKETS, CAPACITY, FLOOR_Z, INTERIOR_HALF,
                                                 MIN_SPACING, NUM_BASKETS, NUM_OBJECTS, OBJECT_HALF, OBJECT_NAMES,
-                                                PARKED_XY, RIM_Z, ROBOT_BASE, nearest_free, over_shaft)
+                                                PARKED_XY, RIM_Z, ROBOT_BASE, nearest_free, over_shaft,
+                                                predicted_rest)
 from ccdp.tasks.object_packing.scene import (GUARD_DEPTH, GUARD_STEP, MAX_SETTLE_STEPS, Placement,  # noqa: F401
                                              packing_layout)

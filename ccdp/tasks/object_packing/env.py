@@ -8,7 +8,7 @@ from ccdp.tasks.base import Demonstration, Outcome, TaskEnv, mujoco
 from ccdp.tasks.object_packing.demonstrator import DEMO_JITTER, DEMO_RELEASE, choose_basket, place_trajectory
 from ccdp.tasks.object_packing.geometry import (ACTION_HIGH, ACTION_LOW, AREA_HIGH, AREA_LOW, BASKETS, CAPACITY,
                                                 MIN_SPACING, NUM_BASKETS, NUM_OBJECTS, OBJECT_HALF, PARKED_XY,
-                                                SPOT_TRIES, nearest_free)
+                                                SPOT_TRIES, nearest_free, predicted_rest)
 from ccdp.tasks.object_packing.scene import ASSET, Placement, PackingScene, packing_layout
 from ccdp.tasks.registry import register_task
 
@@ -33,6 +33,7 @@ class ObjectPacking(PackingScene, TaskEnv):
     implicit_scope = "attempt"
     num_subgoals = NUM_OBJECTS
     demo_args = {"objects": CAPACITY}  # four cubes: no basket is ever full, the frequencies are DEMO_WEIGHTS
+    predict_final_state = staticmethod(predicted_rest)  # the release point: candidates can reject a full basket
 
     def configure(self, objects: int = NUM_OBJECTS) -> None:
         """``objects``: how many cubes the episode packs (1..12; the others stay parked)."""

@@ -47,6 +47,16 @@ def over_shaft(position: np.ndarray) -> np.ndarray:
     return np.all(np.abs(BASKETS - np.asarray(position)[:2]) < INTERIOR_HALF, axis=1)
 
 
+def predicted_rest(chunks: np.ndarray) -> np.ndarray:
+    """Where place chunks [..., L, 3] leave their cube, (x, y) [..., 2], from the chunks alone: the release point.
+
+    The cube is let go at the last waypoint and drops straight down: into a shaft (1 cm of play), onto a full
+    basket's stack, or onto the table. A model of the physics, not the physics: a carry stopped early by a
+    contact, or a cube that topples off a rim, ends elsewhere (tests/test_task_object_packing.py measures it).
+    """
+    return np.asarray(chunks)[..., -1, :2]
+
+
 def nearest_free(fills: np.ndarray) -> int:
     """The nearest basket that is not full (-1 if all are full): the implicit objective's choice."""
     free = np.flatnonzero(np.asarray(fills) < CAPACITY)
