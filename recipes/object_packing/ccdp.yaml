@@ -1,8 +1,8 @@
 # Default CCDP recipe, chosen on the val split (README, issue 11): the paper's composition below, plus candidate
 # chunks (ccdp/candidates.py): 16 chunks per scene at every placement, the one the composed graph finds most
-# likely kept (the key feature, where the cube comes to rest, does not follow from the chunk, so nothing is rejected;
-# the likelihood drops the chunks that release between two baskets). The paper's plain composition is
-# ccdp_paper.yaml.
+# likely kept (the likelihood drops the chunks that release between two baskets). Nothing is rejected: rejecting by
+# the release point (the task's predict_final_state, `candidates.reject=true`) changed nothing on val (README,
+# "Issue targets", OP). The paper's plain composition is ccdp_paper.yaml.
 # CCDP on object_packing (paper eq. 5, H = 0): ε̂ = prior + w_s·(state − prior) + Σ_failures w_z·(recovery(z_i) − prior)
 # Key feature z = the final state, (x, y) where the cube came to rest (the height is left out: inside a
 # basket it only says how full the basket was, and with it no demonstrated placement lay within delta_z of
