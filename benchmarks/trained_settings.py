@@ -124,14 +124,14 @@ def packing_breakdown(batch, metrics, delta_z: float, z_norm) -> list[str]:
     onto a full basket (the cube rests over a shaft, above the rim), or off every basket; and how many of them
     the candidates' rejection could have caught (the chunk's release point, ``predict_final_state``, within
     δ_z of a failure recorded before it)."""
-    from ccdp.tasks.object_packing import BASKETS, INTERIOR_HALF, ObjectPacking
+    from ccdp.tasks.object_packing import ObjectPacking, over_shaft
 
     B, T = batch.batch_size
     nxt = batch["next"]
     live = torch.arange(T).expand(B, T) < metrics["attempts"].reshape(B, 1)
     failed = live & nxt[keys.FAILURE].reshape(B, T).bool()
     final = nxt[keys.FINAL_STATE].reshape(B, T, -1)
-    on_basket = ((final[..., None, :2] - torch.as_tensor(BASKETS, dtype=final.dtype)).abs() < INTERIOR_HALF).all(-1).any(-1)
+    on_basket = torch.as_tensor(over_shaft(final.numpy()).any(-1))
     release = torch.as_tensor(ObjectPacking.predict_final_state(batch[keys.ACTION_CHUNK].double().numpy()),
                               dtype=final.dtype).reshape(B, T, -1)
     earlier = torch.tril(torch.ones(T, T, dtype=torch.bool), diagonal=-1) & failed.unsqueeze(1)  # [B, j, i]

@@ -353,7 +353,7 @@ def test_key_feature_of_a_full_basket_failure_covers_that_basket_only():
 def test_predicted_final_state_is_where_the_physics_leaves_the_cube():
     """OP's model of the task (``predict_final_state``: the release point) against the settled physics: over a
     free basket, a full basket's stack and the bare table it names the same basket and lies within the shaft's
-    play (a cube does not always drop straight: measured over 300 random chunks, at most 3.8 cm)."""
+    play (a cube does not always drop straight down)."""
     env = op.ObjectPacking(batch_size=op.NUM_BASKETS + 1, seed=15)
     td = env.reset()
     fill(env, 1, (0, op.CAPACITY, 0))  # scene 1's basket 1 is full
@@ -364,7 +364,6 @@ def test_predicted_final_state_is_where_the_physics_leaves_the_cube():
     nxt = step(env, td, chunks)
     assert [env.last[i].verdict for i in range(4)] == ["packed", "above_rim", "packed", "off_basket"]
     final = nxt[keys.FINAL_STATE].numpy()
-    for i in range(4):
-        np.testing.assert_array_equal(op.over_shaft(predicted[i]), op.over_shaft(final[i]))
+    np.testing.assert_array_equal(op.over_shaft(predicted), op.over_shaft(final))
     assert np.linalg.norm(predicted - final, axis=1).max() < op.INTERIOR_HALF
     assert op.ObjectPacking.chunk_features() == ("action", "final_state")

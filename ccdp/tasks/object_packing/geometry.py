@@ -43,8 +43,8 @@ OBJECT_NAMES = tuple(f"obj_{k}" for k in range(NUM_OBJECTS))
 
 
 def over_shaft(position: np.ndarray) -> np.ndarray:
-    """Which baskets' shafts a point (x, y, ...) lies over [NUM_BASKETS] (bool)."""
-    return np.all(np.abs(BASKETS - np.asarray(position)[:2]) < INTERIOR_HALF, axis=1)
+    """Which baskets' shafts points (..., x, y, ...) lie over [..., NUM_BASKETS] (bool)."""
+    return np.all(np.abs(BASKETS - np.asarray(position)[..., None, :2]) < INTERIOR_HALF, axis=-1)
 
 
 def predicted_rest(chunks: np.ndarray) -> np.ndarray:
