@@ -1,0 +1,36 @@
+# ccdp.yaml (the set-conditioned recovery expert) without its candidate chunks, as on door_opening and
+# object_manipulation: the same experts (a reproduction that runs both trains them once).
+# Val, training seed 0: 0.69 against ccdp.yaml's 1.00 — without candidates the learned chunks still release
+# between the baskets, and the failures they cause fill the memory (README, "Issue targets", OP).
+# Key feature z = the final state, (x, y) where the cube came to rest; the memory lasts the whole episode.
+task: object_packing
+method: ccdp_set
+seed: 0
+horizon: {history: 0, predict: 8, execute: 8}
+demos: {episodes: 300}
+experts:
+  prior: {type: mlp, conditions: [], hidden: [256, 512, 1024]}
+  state: {type: mlp, conditions: [observation], hidden: [256, 512, 1024]}
+  recovery:
+    type: set_mlp       # one network for the whole failure memory (ccdp/experts/set_recovery.py)
+    conditions: [failure_set]
+    hidden: [256, 512, 1024]
+    set_hidden: 64
+    residual: prior     # ε_recovery = ε_prior (frozen) + Δ
+    zero_init: true
+    train: {steps: 3000}
+    data: {source: recovery, feature: final_state, delta_z: 0.3, delta_x: 0.05,
+           states: 100, actions_per_state: 50, w_s: 0.8, state_noise: 0.01, set_size: 4, sets_per_state: 8}
+graph:
+  base: prior
+  terms:
+    - {expert: state, weight: 1.0}
+    - {expert: recovery, weight: {value: 0.0, after_failure: 1.0}}   # one term, once something failed
+failures: {feature: final_state, delta_z: 0.3, max_failures: 8}
+diffusion: {schedule: cosine, steps: 100}
+sampler: {type: ddpm}
+train: {steps: 4000, batch_size: 1024, lr: 3.0e-3}
+eval: {episodes: 100, max_attempts: 20, batch_size: 100}
+quick:
+  demos: {episodes: 150}
+  train: {steps: 1000, batch_size: 256}
