@@ -351,7 +351,7 @@ def test_residual_expert_is_its_frozen_base_plus_a_trained_correction(tmp_path):
     from ccdp.recipe import load_recipe
     from ccdp.training import build_networks
 
-    recipe = load_recipe(Path(__file__).resolve().parents[1] / "recipes" / "button_pressing" / "ccdp.yaml")
+    recipe = load_recipe(Path(__file__).resolve().parents[1] / "recipes" / "button_pressing" / "ccdp_summed.yaml")
     assert recipe.experts["recovery"]["residual"] == "prior"
     experts = build_networks(recipe)
     prior, recovery = experts["prior"], experts["recovery"]

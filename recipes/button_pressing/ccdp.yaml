@@ -1,10 +1,10 @@
-# Chosen on the val split (README, issues 10, 11): the paper's composition (no variant tried — SMC, Langevin, DDIM,
-# w_z, w_s, recovery δ_z — beat it beyond its interval; ccdp_paper.yaml is it alone), plus candidate chunks
-# (ccdp/candidates.py): after a failure, 8 presses per scene, those within δ_z of a failed press dropped, the one
-# the composed graph finds most likely kept (val, seed 0: 0.92, 12.49 presses vs 0.90, 14.20 without).
-# CCDP on button_pressing (paper §V-B): ε̂ = prior + w_s·(state − prior) + Σ_failures w_z·(recovery(z_i) − prior).
-# Key feature z = the action (the pressed target). The recovery expert learns, from data synthesized
-# with prior + w_s·(state − prior) (§IV-C), to sample targets further than δ_z from a failed one.
+# Default CCDP recipe, chosen on the val split (README, "Issue targets", BP): a set-conditioned recovery expert
+# ε_recovery(a | {z_1 … z_N}) in one composed term, instead of the paper's one term per failure summed, which
+# leaks 4–6× the product's mass at N = 16–30 (ccdp_summed.yaml, the former default; README, diagnosis), plus
+# candidate chunks: after a failure, 8 presses per scene (quick: 4), those within δ_z of a failed press dropped,
+# the one the composed graph finds most likely kept (quick, val, training seed 0: 0.97, 12.40 presses; the
+# summed terms with the same candidates: 0.88, 13.44). ccdp_set.yaml is the same experts without the candidates.
+# Key feature z = the action (the pressed target).
 task: button_pressing
 method: ccdp
 seed: 0
@@ -14,20 +14,20 @@ experts:
   prior: {type: mlp, conditions: [], hidden: [256, 256, 256]}
   state: {type: mlp, conditions: [observation], hidden: [256, 256, 256]}
   recovery:
-    type: mlp
-    conditions: [failure]
+    type: set_mlp          # one network for the whole failure memory (ccdp/experts/set_recovery.py)
+    conditions: [failure_set]
     hidden: [256, 256, 256]
-    residual: prior        # ε_recovery = ε_prior (frozen) + Δ: the composed difference is Δ alone
-    zero_init: true        # Δ starts at 0
-    offset_from: failure   # the net also sees a^k − z: the hole is a radial function of it
-    train: {lr: 3.0e-3, steps: 20000}   # a hole this small needs long training (3000 steps: hole ratio 0.94)
+    set_hidden: 128
+    residual: prior        # ε_recovery = ε_prior (frozen) + Δ
+    zero_init: true
+    train: {lr: 3.0e-3, steps: 20000}
     data: {source: recovery, feature: action, delta_z: 0.16, delta_x: 0.05,
-           states: 1000, actions_per_state: 20, w_s: 0.8, state_noise: 0.01}
+           states: 500, actions_per_state: 40, w_s: 0.8, state_noise: 0.01, set_size: 24, sets_per_state: 8}
 graph:
   base: prior
   terms:
     - {expert: state, weight: 1.0}
-    - {expert: recovery, foreach: failures, weight: 1.0}
+    - {expert: recovery, weight: {value: 0.0, after_failure: 1.0}}   # one term, once something failed
 failures: {feature: action, delta_z: 0.16, max_failures: 30}
 candidates: {count: 8, keep: likely, expert: graph}
 diffusion: {schedule: cosine, steps: 100}
@@ -35,7 +35,7 @@ sampler: {type: ddpm}
 train: {steps: 3000, batch_size: 1024, lr: 1.0e-3}
 eval: {episodes: 100, max_attempts: 30, batch_size: 100}
 quick:
-  candidates: {count: 4}   # val, seed 0: 0.85, 13.45 presses vs 0.82, 15.71 without; 8 would cost 2x the evaluation
+  candidates: {count: 4}   # half the evaluation time of 8
   demos: {episodes: 1000}
   train: {steps: 1000}
   experts: {recovery: {train: {steps: 4000}}}
