@@ -1,5 +1,6 @@
 # CCDP with a set-conditioned recovery expert: ε_recovery(a | {z_1 … z_N}) replaces the sum of one term per
-# failure, which leaks 4–6× the product's mass at N = 16–30 (README, diagnosis). Otherwise ccdp.yaml.
+# failure, which leaks 4–6× the product's mass at N = 16–30 (README, diagnosis). ccdp.yaml without its
+# candidate chunks (quick, val, seed 0: 0.88, 13.42 presses against ccdp.yaml's 0.97, 12.40).
 task: button_pressing
 method: ccdp_set
 seed: 0
