@@ -35,7 +35,7 @@ failures: {feature: final_state, delta_z: 0.3, max_failures: 8}
 candidates: {count: 16, reject: false, keep: likely, expert: graph, when: always}
 diffusion: {schedule: cosine, steps: 100}
 sampler: {type: ddpm}
-train: {steps: 4000, batch_size: 1024, lr: 3.0e-3}
+train: {steps: 4000, batch_size: 1024, lr: 3.0e-3}   # 1000 x 256: 23 % of DP's releases between baskets, 4000 x 1024: 0 % (README)
 eval: {episodes: 100, max_attempts: 20, batch_size: 100}
 quick:
   demos: {episodes: 150}
