@@ -81,6 +81,33 @@ def test_empty_slots_do_not_reach_the_output():
     assert not torch.allclose(call(expert, members, mask, obs, a, t), call(expert, members, empty, obs, a, t))
 
 
+def dense_pooled(net, a, t, members, mask):
+    """The pooling written out directly: φ on every slot of [z_i, a − z_i, emb(t)], masked max and mean."""
+    batch = a.shape[0]
+    z = members.reshape(batch, net.slots, net.element_dim)
+    offset = a.reshape(batch, 1, -1) - (z * net.offset_scale + net.offset_shift)
+    emb = net.time_embedding(t).unsqueeze(1).expand(batch, net.slots, -1)
+    code = net.phi(torch.cat([z, offset, emb], dim=-1))
+    filled = mask.reshape(batch, net.slots, 1) > 0
+    count = filled.sum(1)
+    largest = torch.where(count > 0, code.masked_fill(~filled, -torch.inf).amax(1), 0.0)
+    mean = (code * filled).sum(1) / count.clamp(min=1)
+    return torch.cat([largest, mean, count / net.slots], dim=-1)
+
+
+def test_pooling_over_filled_slots_equals_the_dense_form_and_its_gradients():
+    net = set_expert().core.net
+    members, _, _, a, t = inputs(batch=6)
+    mask = torch.tensor([[1, 1, 1, 0], [0, 1, 0, 1], [0, 0, 0, 0], [1, 1, 1, 1], [0, 0, 1, 0], [1, 0, 0, 0]])
+    members, a = members.reshape(6, -1).requires_grad_(), a.requires_grad_()
+    fast, dense = net.pooled(a, t, members, mask), dense_pooled(net, a, t, members, mask)
+    torch.testing.assert_close(fast, dense)
+    assert (fast[2] == 0).all()  # an empty memory pools to zeros, as the dense form does
+    grads = [torch.autograd.grad(out.square().sum(), [a, members, *net.phi.parameters()]) for out in (fast, dense)]
+    for g_fast, g_dense in zip(*grads):
+        torch.testing.assert_close(g_fast, g_dense)
+
+
 def test_set_expert_conditions_must_start_with_the_failure_set():
     from ccdp.errors import RecipeError
 

@@ -100,21 +100,28 @@ class SetDenoiser(nn.Module):
 
     def pooled(self, noisy_action: torch.Tensor, t: torch.Tensor, members: torch.Tensor,
                mask: torch.Tensor) -> torch.Tensor:
-        """[max_i φ_i, mean_i φ_i, N/N_max] over the filled slots: ``[B, 2·set_hidden + 1]``."""
+        """[max_i φ_i, mean_i φ_i, N/N_max] over the filled slots: ``[B, 2·set_hidden + 1]``.
+
+        φ runs on the filled slots only (a memory of N_max = 30 slots holds 12 on average in BP's training
+        sets), and φ's first layer takes the time embedding's share once per row: W [z, a − z, emb] + b =
+        W_z [z, a − z] + (W_emb emb + b), the same parameters as one layer over the concatenation.
+        """
         batch = noisy_action.shape[0]
         z = members.reshape(batch, self.slots, self.element_dim)
         filled = mask.reshape(batch, self.slots) > 0
-        parts = [z]
+        row, slot = filled.nonzero(as_tuple=True)
+        element = z[row, slot]  # [M, d_z]: the filled slots, row-major
         if self.use_offset:
-            z_action = z * self.offset_scale + self.offset_shift
-            parts.append(noisy_action.reshape(batch, 1, -1) - z_action)
-        parts.append(self.time_embedding(t).unsqueeze(1).expand(batch, self.slots, -1))
-        code = self.phi(torch.cat(parts, dim=-1))  # [B, N, h]
+            z_action = element * self.offset_scale + self.offset_shift
+            element = torch.cat([element, noisy_action.reshape(batch, -1)[row] - z_action], dim=-1)
+        first, rest = self.phi[0], self.phi[1:]
+        width = element.shape[-1]
+        time_part = nn.functional.linear(self.time_embedding(t), first.weight[:, width:], first.bias)  # [B, h]
+        code = rest(nn.functional.linear(element, first.weight[:, :width]) + time_part[row])  # [M, h]
         count = filled.sum(1, keepdim=True)
-        keep = filled.unsqueeze(-1)
-        largest = code.masked_fill(~keep, -math.inf).amax(1)
-        largest = torch.where(count > 0, largest, torch.zeros_like(largest))
-        mean = (code * keep).sum(1) / count.clamp(min=1)
+        largest = code.new_zeros(batch, code.shape[-1]).scatter_reduce(
+            0, row.unsqueeze(1).expand_as(code), code, "amax", include_self=False)  # an empty set's row stays 0
+        mean = code.new_zeros(batch, code.shape[-1]).index_add(0, row, code) / count.clamp(min=1)
         return torch.cat([largest, mean, count.to(code.dtype) / self.slots], dim=-1)
 
     def forward(self, noisy_action, t, members, mask, *others):
