@@ -356,8 +356,10 @@ def run_task_jobs(jobs: list[Job], *, out: Path, seed: int, device, workers: int
 
 def training_work(job: Job) -> float:
     """A rough size of a run's training, to start the largest tasks first: Σ over its networks of optimizer
-    steps × batch size × Σ_l hidden_l · hidden_{l+1} (the hidden layers' multiply-adds; evaluation and
-    synthesis are left out, so it only orders tasks whose trainings differ a lot)."""
+    steps × batch size × Σ_l hidden_l · hidden_{l+1} (the hidden layers' multiply-adds), plus, for a
+    ``set_mlp`` expert, its φ's two set_hidden² layers on the (set_size + 1) / 2 slots a synthesized set fills
+    on average (quick BP: 3× its trunk). Evaluation and synthesis are left out, so it only orders tasks whose
+    trainings differ a lot."""
     recipe, work = job.recipe, 0.0
     for name, spec in recipe.networks().items():
         train = recipe.train_for(name)
@@ -365,6 +367,9 @@ def training_work(job: Job) -> float:
         steps = train["steps"] or int(train["epochs"]) * max(int(recipe.demos["episodes"]) // batch, 1)
         hidden = [int(h) for h in spec.get("hidden", [256])]
         width = sum(a * b for a, b in zip(hidden, hidden[1:])) or hidden[0] ** 2
+        if spec.get("type") == "set_mlp":
+            filled = (int((spec.get("data") or {}).get("set_size", 1)) + 1) / 2
+            width += filled * 2 * int(spec.get("set_hidden", 128)) ** 2
         work += float(steps) * batch * width
     return work
 

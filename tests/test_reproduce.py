@@ -240,3 +240,21 @@ def test_a_bad_jobs_count_exits_2_and_writes_nothing(recipes, tmp_path, capsys, 
     err = capsys.readouterr().err
     assert "--jobs" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_the_largest_training_is_submitted_first_counting_a_set_experts_encoder():
+    """The shipped quick plan: BP's set-conditioned recovery expert (φ on up to 24 slots per row) makes BP the
+    largest training, although its trunks are the smallest; a bigger set_size makes the run larger."""
+    from pathlib import Path
+
+    from ccdp.reproduce import plan_jobs, training_work
+
+    tasks = ["door_opening", "button_pressing", "object_manipulation", "object_packing", "bartender"]
+    jobs = plan_jobs(Path("runs/quick"), tasks=tasks, methods=["dp", "dp_star", "ccdp"], quick=True, seed=0,
+                     recipes=Path(__file__).parents[1] / "recipes", train_seeds=[0])  # plans only, writes nothing
+    work = {t: sum(training_work(j) for j in jobs if j.task == t) for t in tasks}
+    assert max(work, key=work.get) == "button_pressing", work
+    ccdp = next(j for j in jobs if j.task == "button_pressing" and j.method == "ccdp")
+    before = training_work(ccdp)
+    ccdp.recipe.experts["recovery"]["data"]["set_size"] = 12
+    assert training_work(ccdp) < before
