@@ -2,8 +2,9 @@
 # ε_recovery(a | {z_1 … z_N}) in one composed term, instead of the paper's one term per failure summed, which
 # leaks 4–6× the product's mass at N = 16–30 (ccdp_summed.yaml, the former default; README, diagnosis), plus
 # candidate chunks: after a failure, 8 presses per scene (quick: 4), those within δ_z of a failed press dropped,
-# the one the composed graph finds most likely kept (quick, val, training seed 0: 0.97, 12.40 presses; the
-# summed terms with the same candidates: 0.88, 13.44). ccdp_set.yaml is the same experts without the candidates.
+# the one the composed graph finds most likely kept (val, training seed 0: quick 0.98, 11.34 presses; full 0.98,
+# 12.00; the summed terms with the same candidates: quick 0.88, 13.44, full 0.92, 12.49). The recovery expert
+# trains 4 000 steps at both sizes (quick, val: 2 000 steps 0.90). ccdp_set.yaml is the same without the candidates.
 # Key feature z = the action (the pressed target).
 task: button_pressing
 method: ccdp
@@ -20,7 +21,7 @@ experts:
     set_hidden: 128
     residual: prior        # ε_recovery = ε_prior (frozen) + Δ
     zero_init: true
-    train: {lr: 3.0e-3, steps: 20000}
+    train: {lr: 3.0e-3, steps: 4000}   # full size, val (seed 0, K = 8 / 4): 0.98 / 0.90; 20 000 steps 0.89 / 0.92
     data: {source: recovery, feature: action, delta_z: 0.16, delta_x: 0.05,
            states: 500, actions_per_state: 40, w_s: 0.8, state_noise: 0.01, set_size: 24, sets_per_state: 8}
 graph:
@@ -38,5 +39,4 @@ quick:
   candidates: {count: 4}   # half the evaluation time of 8
   demos: {episodes: 1000}
   train: {steps: 1000}
-  experts: {recovery: {train: {steps: 4000}}}
   eval: {episodes: 100}

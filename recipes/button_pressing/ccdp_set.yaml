@@ -1,6 +1,6 @@
 # CCDP with a set-conditioned recovery expert: ε_recovery(a | {z_1 … z_N}) replaces the sum of one term per
 # failure, which leaks 4–6× the product's mass at N = 16–30 (README, diagnosis). ccdp.yaml without its
-# candidate chunks (quick, val, seed 0: 0.88, 13.42 presses against ccdp.yaml's 0.97, 12.40).
+# candidate chunks (quick, val, seed 0, the former encoder: 0.88, 13.42 presses against ccdp.yaml's 0.97, 12.40).
 task: button_pressing
 method: ccdp_set
 seed: 0
@@ -16,7 +16,7 @@ experts:
     set_hidden: 128
     residual: prior        # ε_recovery = ε_prior (frozen) + Δ
     zero_init: true
-    train: {lr: 3.0e-3, steps: 20000}
+    train: {lr: 3.0e-3, steps: 4000}   # as ccdp.yaml's
     data: {source: recovery, feature: action, delta_z: 0.16, delta_x: 0.05,
            states: 500, actions_per_state: 40, w_s: 0.8, state_noise: 0.01, set_size: 24, sets_per_state: 8}
 graph:
@@ -32,5 +32,4 @@ eval: {episodes: 100, max_attempts: 30, batch_size: 100}
 quick:
   demos: {episodes: 1000}
   train: {steps: 1000}
-  experts: {recovery: {train: {steps: 4000}}}
   eval: {episodes: 100}
