@@ -35,7 +35,21 @@ def test_the_paired_difference_is_the_mean_of_the_per_episode_differences(two_me
     lines = capsys.readouterr().out.splitlines()
     diff = sum(a["attempts"]) / 8 - sum(b["attempts"]) / 8
     assert lines[2].startswith(f"paired A − B, attempts: {diff:+.3f}, 95 % interval [")
-    assert f"attempts {sum(a['attempts']) / 8:.2f} ± " in lines[0] and "(8 test episodes)" in lines[0]
+    assert lines[0].startswith("A: reach2d dp ") and f"attempts {sum(a['attempts']) / 8:.2f} ± " in lines[0]
+    assert "(8 test episodes, 1 file(s))" in lines[0]
+
+
+def test_lists_are_pooled_pair_by_pair(two_methods, capsys):
+    """A = dp twice, B = dp_star twice: the pooled paired difference is the single pair's (16 episodes)."""
+    dp, dp_star = str(two_methods["dp"]), str(two_methods["dp_star"])
+    assert paired_results.main([dp, dp_star]) == 0
+    single = capsys.readouterr().out.splitlines()[2].split(",")[1]
+    assert paired_results.main([f"{dp},{dp}", f"{dp_star},{dp_star}"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "(16 test episodes, 2 file(s))" in lines[0] and lines[2].split(",")[1] == single
+    assert paired_results.main([f"{dp},{dp}", dp_star]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "pair them one to one" in err[0]
 
 
 def test_itself_the_difference_is_zero_and_other_scenarios_are_refused(two_methods, capsys):
@@ -44,3 +58,11 @@ def test_itself_the_difference_is_zero_and_other_scenarios_are_refused(two_metho
     assert paired_results.main([str(two_methods["dp"]), str(two_methods["other"])]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"{two_methods['other']}: scenarios: not the scenarios of")
+
+
+def test_a_file_that_is_not_a_results_json_exits_2_naming_it(two_methods, tmp_path, capsys):
+    recipe_like = tmp_path / "recipe.json"
+    recipe_like.write_text('{"task": "reach2d"}')
+    assert paired_results.main([str(two_methods["dp"]), str(recipe_like)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"{recipe_like}: method: missing (not a results JSON of ccdp eval or ccdp run)"]
