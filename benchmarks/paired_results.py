@@ -4,7 +4,7 @@ Mean attempts are noisy per episode (BP: a standard deviation of about 9 presses
 methods' means over 100 episodes is inside ± 1.6 presses by chance; evaluated on the same scenarios, the
 per-episode difference has a smaller spread. Prints each file's success (Wilson 95 % interval) and mean
 attempts (± 1.96 standard errors), then the mean paired difference A − B of the attempts and of the
-successes with their 95 % normal intervals. A and B may each be a comma-separated list (e.g. three training
+successes with their 95 % normal intervals (and the mean attempts of the successful episodes alone). A and B may each be a comma-separated list (e.g. three training
 seeds), pooled in order: the i-th file of A is paired with the i-th of B.
 
     ccdp eval runs/ccdp_run --episodes 1000 --out a.json
@@ -65,9 +65,11 @@ def main(argv=None) -> int:
         first, succ = runs[files[0]], pooled[side]["successes"]
         low, high = wilson_interval(int(sum(succ)), len(succ))
         mean, half = mean_and_half_width(pooled[side]["attempts"])
+        won = [x for x, s in zip(pooled[side]["attempts"], succ) if s]
+        won_mean = f"{sum(won) / len(won):.2f}" if won else "—"
         print(f"{side}: {first['task']} {first['method']:8s} success {sum(succ) / len(succ):.3f} [{low:.3f}, "
-              f"{high:.3f}]  attempts {mean:.2f} ± {half:.2f}  ({len(succ)} {first['split']} episodes, "
-              f"{len(files)} file(s))")
+              f"{high:.3f}]  attempts {mean:.2f} ± {half:.2f} (successful episodes {won_mean})  "
+              f"({len(succ)} {first['split']} episodes, {len(files)} file(s))")
     for what in ("attempts", "successes"):
         diff = [x - y for x, y in zip(pooled["A"][what], pooled["B"][what])]
         mean, half = mean_and_half_width(diff)

@@ -42,6 +42,7 @@ import yaml
 
 from ccdp.errors import CCDPError
 from ccdp.experts.checkpoint import atomic_write, write_json
+from ccdp.experts.set_recovery import DEFAULT_SET_HIDDEN
 from ccdp.report import METHODS, PAPER_TASKS, sort_results, write_report
 from ccdp.stage_times import StageTimes
 
@@ -369,7 +370,7 @@ def training_work(job: Job) -> float:
         width = sum(a * b for a, b in zip(hidden, hidden[1:])) or hidden[0] ** 2
         if spec.get("type") == "set_mlp":
             filled = (int((spec.get("data") or {}).get("set_size", 1)) + 1) / 2
-            width += filled * 2 * int(spec.get("set_hidden", 128)) ** 2
+            width += filled * 2 * int(spec.get("set_hidden", DEFAULT_SET_HIDDEN)) ** 2
         work += float(steps) * batch * width
     return work
 

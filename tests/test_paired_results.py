@@ -37,6 +37,9 @@ def test_the_paired_difference_is_the_mean_of_the_per_episode_differences(two_me
     assert lines[2].startswith(f"paired A − B, attempts: {diff:+.3f}, 95 % interval [")
     assert lines[0].startswith("A: reach2d dp ") and f"attempts {sum(a['attempts']) / 8:.2f} ± " in lines[0]
     assert "(8 test episodes, 1 file(s))" in lines[0]
+    won = [x for x, s in zip(a["attempts"], a["successes"]) if s]
+    won_mean = f"{sum(won) / len(won):.2f}" if won else "—"
+    assert f"(successful episodes {won_mean})" in lines[0]
 
 
 def test_lists_are_pooled_pair_by_pair(two_methods, capsys):
@@ -47,6 +50,8 @@ def test_lists_are_pooled_pair_by_pair(two_methods, capsys):
     assert paired_results.main([f"{dp},{dp}", f"{dp_star},{dp_star}"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert "(16 test episodes, 2 file(s))" in lines[0] and lines[2].split(",")[1] == single
+    assert paired_results.main([f"{dp},{dp_star}", f"{dp},{dp_star}"]) == 0  # the i-th with the i-th: all zero
+    assert "attempts: +0.000, 95 % interval [+0.000, +0.000]" in capsys.readouterr().out
     assert paired_results.main([f"{dp},{dp}", dp_star]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "pair them one to one" in err[0]

@@ -39,6 +39,7 @@ from ccdp.experts.normalizer import Normalizer
 from ccdp.experts.registry import register_expert
 
 SET, MASK = "failure_set", "failure_set_mask"
+DEFAULT_SET_HIDDEN = 128  # φ's width when a recipe gives no set_hidden
 
 
 class SetNormalizer(Normalizer):
@@ -75,7 +76,7 @@ class SetDenoiser(nn.Module):
     """
 
     def __init__(self, action_shape, slots: int, element_dim: int, other_dims=(), hidden=(256, 256, 256),
-                 set_hidden: int = 128, time_embed: int = 64, activation: str = "mish", offset: bool = True,
+                 set_hidden: int = DEFAULT_SET_HIDDEN, time_embed: int = 64, activation: str = "mish", offset: bool = True,
                  zero_init: bool = False):
         super().__init__()
         self.action_shape = tuple(action_shape)
@@ -153,7 +154,8 @@ def build_set_mlp(spec: dict, action_shape: tuple, condition_shapes: dict) -> Ex
                           f"memory holds {element_dim}", key="offset")
     others = conditions[1:]
     net = SetDenoiser(action_shape, slots, element_dim, [math.prod(condition_shapes[c]) for c in others],
-                      hidden=spec_int_list(spec, "hidden", (256, 256, 256)), set_hidden=spec_int(spec, "set_hidden", 128),
+                      hidden=spec_int_list(spec, "hidden", (256, 256, 256)),
+                      set_hidden=spec_int(spec, "set_hidden", DEFAULT_SET_HIDDEN),
                       time_embed=spec_int(spec, "time_embed", 64),
                       activation=spec_choice(spec, "activation", "mish", ACTIVATIONS), offset=offset,
                       zero_init=spec_bool(spec, "zero_init", False))
