@@ -19,7 +19,7 @@ import argparse
 
 import torch
 
-from ccdp.candidates import CandidateSelector, DenoisingRank
+from ccdp.policy.candidates import CandidateSelector, DenoisingRank
 from ccdp.experts import Normalizer
 
 import composition

@@ -18,7 +18,7 @@ repetitions, as ratios CCDP(N) / DP and CCDP(N) / CCDP(0). CCDP comes in three b
 are views of ONE nullable network on [observation, history, failure], as
 recipes/reach2d/ccdp_shared.yaml, evaluated fused: prior, state, history and all N recovery
 members in one stacked call per step, :mod:`ccdp.composers.fused`) and ``shared, unfused``
-(the same views with ``compose(..., fuse=False)``: one call per view). Issue 10's goal:
+(the same views with ``compose(..., fuse=False)``: one call per view). The goal:
 shared CCDP at N = 16 ≤ 2× DP at batch 1. Separate networks cannot meet it at batch 1: each
 step reads four networks' weights where DP reads one.
 
@@ -38,7 +38,7 @@ from ccdp import keys
 from ccdp.composers import compose
 from ccdp.diffusion import build_sampler, build_schedule
 from ccdp.experts import ExpertView, Normalizer, build_expert
-from ccdp.policy import CCDPPolicy
+from ccdp.policy.policy import CCDPPolicy
 
 HIDDEN = [256, 512, 1024]
 GRAPH_FORMULA = "prior + state − prior + history − prior + Σ_failures (recovery − prior)"
@@ -181,7 +181,7 @@ def sampling_table(experts, args, action_shape, z_dim, device) -> None:
               + " | ".join(f"{times[name] * 1e3:>19.2f} {times[name] / t_dp:>5.2f}x" for name in builds))
     if "shared" in builds and (1, 16) in rows:
         ratio = rows[1, 16][1]["shared"] / rows[1, 16][0]
-        print(f"\nshared CCDP at N = 16, batch 1: {ratio:.2f}x DP ({'meets' if ratio <= 2.0 else 'MISSES'} issue 10's ≤ 2.00x)")
+        print(f"\nshared CCDP at N = 16, batch 1: {ratio:.2f}x DP ({'meets' if ratio <= 2.0 else 'MISSES'} the goal of ≤ 2.00x)")
 
 
 def main(argv=None):

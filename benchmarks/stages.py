@@ -3,12 +3,12 @@
 For a recipe (default: the quick button_pressing CCDP recipe) every stage runs in its own subprocess,
 so that its peak resident memory (``resource.getrusage(RUSAGE_SELF).ru_maxrss``) is its own:
 
-- ``demos``: the scripted demonstrations (``ccdp.data.record_demos``), saved to a scratch folder;
-- ``train``: ``ccdp.training.train_run`` on them (as ``ccdp run`` trains), with every expert's fit, every
+- ``demos``: the scripted demonstrations (``ccdp.demos.dataset.record_demos``), saved to a scratch folder;
+- ``train``: ``ccdp.train.loop.train_run`` on them (as ``ccdp run`` trains), with every expert's fit, every
   recovery synthesis, every hole check and the held-out demonstrations of the validation loss timed on
   their own (the real functions, wrapped by a timer); the peak RSS of a training row is the process's
   peak up to the end of that piece;
-- ``eval``: ``ccdp.evaluation.evaluate`` of the trained run, exactly as ``ccdp run`` evaluates it
+- ``eval``: ``ccdp.evaluate.rollout.evaluate`` of the trained run, exactly as ``ccdp run`` evaluates it
   (the recipe's episodes and batch size, test split);
 - ``throughput B``: B scenes rolled out at once through the TorchRL collector, for B = 1, 16 and 100:
   env steps/s (decisions of the B scenes, counted from the collected frames) and denoiser calls/s
@@ -62,7 +62,7 @@ class Clock:
 
 def _recipe(args):
     """The recipe (its quick section unless --full); with --train-fraction F every training's steps × F."""
-    from ccdp.recipe import load_recipe
+    from ccdp.config.load import load_recipe
 
     recipe = load_recipe(args.recipe, quick=not args.full)
     if args.train_fraction == 1.0:
@@ -82,7 +82,7 @@ def _fraction(steps, fraction: float) -> int:
 
 # ------------------------------------------------------------------ the stages (each in a subprocess)
 def stage_demos(args) -> list[dict]:
-    from ccdp.data import record_demos, save_demos
+    from ccdp.demos.dataset import record_demos, save_demos
 
     recipe = _recipe(args)
     h = recipe.horizon
@@ -94,9 +94,9 @@ def stage_demos(args) -> list[dict]:
 
 
 def stage_train(args) -> list[dict]:
-    import ccdp.training as training
-    from ccdp.data import load_demos
-    from ccdp.training_data import TrainingData
+    import ccdp.train.loop as training
+    from ccdp.demos.dataset import load_demos
+    from ccdp.train.data import TrainingData
 
     recipe = _recipe(args)
     demos, meta = load_demos(Path(args.work) / "demos")
@@ -128,7 +128,7 @@ def stage_train(args) -> list[dict]:
 
 
 def stage_eval(args) -> list[dict]:
-    from ccdp.evaluation import evaluate
+    from ccdp.evaluate.rollout import evaluate
 
     recipe = _recipe(args)
     episodes = int(recipe.eval["episodes"])
@@ -140,8 +140,9 @@ def stage_eval(args) -> list[dict]:
 
 def stage_throughput(args) -> list[dict]:
     """B scenes at once through the collector: env steps/s and denoiser calls/s (counted by forward hooks)."""
-    from ccdp.evaluation import collect_episodes, make_eval_env, policy_seed
-    from ccdp.run import build_policy, load_run
+    from ccdp.evaluate.rollout import collect_episodes, make_eval_env, policy_seed
+    from ccdp.policy.assembly import build_policy
+    from ccdp.runs.loading import load_run
     from ccdp.tasks import task_info
 
     run = load_run(Path(args.work) / "run")

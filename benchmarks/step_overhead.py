@@ -1,4 +1,4 @@
-"""Per-chunk sampling overhead of ccdp's DP against TorchRL's DiffusionActor (issue 12, item 1).
+"""Per-chunk sampling overhead of ccdp's DP against TorchRL's DiffusionActor.
 
 One action chunk, 100 DDPM steps, at batch 1 (one robot, real-time control), 16 and 100.
 Contenders, timed in this one run, interleaved (each repeat times every contender once, in
@@ -11,14 +11,14 @@ turn), best of ``--repeats``, with ``torch.set_num_threads(--threads)``:
 * ``ccdp expert``: the same sampler on the bare expert TensorDictModule (no composer).
 * ``peer``: ``torchrl.modules.DiffusionActor(action_dim=2, score_network=..., num_steps=100)``
   with a plain MLP of the same hidden widths, [128]×3 with Mish, on cat(x, obs, t). The peer's
-  default network (2×256, SiLU) is not used: the issue asks for the same network size.
+  default network (2×256, SiLU) is not used: the comparison is at the same network size.
 * ``peer, ccdp net``: the same DiffusionActor whose score network is ccdp's very MLPDenoiser
   (with its 64→256→64 time embedding), so that the two differ only in the sampler and the
   TensorDict plumbing. ccdp's denoiser is larger than a bare [128]×3 MLP (the time embedding
   adds two Linear layers and a Mish per step), so this is the like-for-like peer.
 * ``floor``: the bare MLPDenoiser forward, 100 times (the network alone, no sampler).
 
-Prints ms per chunk and the ratios ccdp / peer (the issue's target: ≤ 1.5 at batch 1 with the
+Prints ms per chunk and the ratios ccdp / peer (the target: ≤ 1.5 at batch 1 with the
 same steps and network size).
 
 ``--baseline FILE`` also times ``ccdp (baseline)``: the same DP sampled by the ``DDPMSampler`` of

@@ -1,5 +1,5 @@
 """``python -m ccdp``: the ``ccdp`` command line."""
 
-from ccdp.cli import main
+from ccdp.cli.parser import main
 
 raise SystemExit(main())

@@ -7,16 +7,18 @@ import torch
 from torchrl.envs import TransformedEnv
 
 from ccdp import keys
-from ccdp.data import record_demos
+from ccdp.demos.dataset import record_demos
 from ccdp.errors import RecipeError
-from ccdp.evaluation import episode_metrics
+from ccdp.evaluate.metrics import episode_metrics
 from ccdp.experts import Normalizer
-from ccdp.failures import FailureMemory
-from ccdp.recipe import load_recipe
-from ccdp.candidates import CandidateSelector, DenoisingRank
-from ccdp.run import TrainedRun, build_policy
+from ccdp.policy.memory import FailureMemory
+from ccdp.config.load import load_recipe
+from ccdp.policy.candidates import CandidateSelector, DenoisingRank
+from ccdp.runs.loading import TrainedRun
+from ccdp.policy.assembly import build_policy
 from ccdp.tasks import make_env
-from ccdp.training import Normalizers, build_networks
+from ccdp.runs.normalizers import Normalizers
+from ccdp.runs.loading import build_networks
 
 ROOT = Path(__file__).resolve().parents[1]
 

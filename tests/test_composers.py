@@ -476,7 +476,7 @@ def test_parse_graph_errors_name_the_key(graph, key, fragment):
     assert located.startswith(f"ccdp.yaml: graph{'.' + key if key else ''}: ")
 
 
-# --------------------------------------------------------------------------- DESIGN.md §4, verbatim
+# --------------------------------------------------------------------------- the design's example, verbatim
 
 
 def test_design_compose_in_python_example():

@@ -1,4 +1,4 @@
-"""Issue 8 contracts of the composer: ``reduce: mean`` counts only the members that contributed."""
+"""Contracts of the composer: ``reduce: mean`` counts only the members that contributed."""
 
 import torch
 from tensordict import TensorDict

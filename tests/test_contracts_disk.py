@@ -1,4 +1,4 @@
-"""Issue 8 contracts of the command line: nothing on disk is lost, every number is checked, demos for a
+"""Contracts of the command line: nothing on disk is lost, every number is checked, demos for a
 recipe. A refused command exits 2 with one line naming the file or flag, and leaves its target byte-identical."""
 
 import json
@@ -6,8 +6,8 @@ import json
 import pytest
 import yaml
 
-from ccdp.cli import main
-from ccdp.data import load_demos
+from ccdp.cli.parser import main
+from ccdp.demos.dataset import load_demos
 
 TINY = {"task": "reach2d", "seed": 0, "horizon": {"history": 0, "predict": 1, "execute": 1},
         "demos": {"episodes": 5},

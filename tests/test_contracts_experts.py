@@ -1,16 +1,17 @@
-"""Issue 8 contracts of experts: README-style plugin experts train, save, load and evaluate; the MLP's
+"""Contracts of experts: README-style plugin experts train, save, load and evaluate; the MLP's
 ``offset_from`` works in one space; ``train.seed`` seeds every expert's initialization."""
 
 import json
 import textwrap
 
+import pytest
 import torch
 import yaml
 
-from ccdp.cli import main
+from ccdp.cli.parser import main
 from ccdp.experts import Normalizer, build_expert
-from ccdp.recipe import load_recipe
-from ccdp.training import build_networks
+from ccdp.config.load import load_recipe
+from ccdp.runs.loading import build_networks
 
 # The README's "New expert types": a factory (spec, action_shape, condition_shapes) -> Expert(net, conditions=[...])
 # around a plain nn.Module — no normalizers, no shapes passed.
@@ -57,7 +58,45 @@ def test_readme_plugin_expert_trains_saves_loads_and_evaluates(tmp_path, monkeyp
                          experts={"policy": {"type": "readme_linear", "conditions": ["observation"]}})
     assert main(["run", str(recipe), "--out", str(tmp_path / "run")]) == 0, capsys.readouterr().err
     result = json.loads((tmp_path / "run" / "results.json").read_text())
-    assert result["episodes"] == 3 and 0.0 <= result["success_rate"] <= 1.0
+    assert result["episodes"] == 3
+    # the plugin's episodes rolled out again and judged from the physics (each episode's last attempt ended within
+    # GOAL_RADIUS of a goal its scenario left open) — catches a success rate that is not this expert's rollout
+    # (e.g. read off the wrong frame, or from a policy that skipped the plugin network)
+    from ccdp import keys
+    from ccdp.evaluate.rollout import collect_episodes, make_eval_env, policy_seed
+    from ccdp.policy.assembly import build_policy
+    from ccdp.runs.loading import load_run
+    from ccdp.tasks.reach2d import GOAL_RADIUS, GOALS
+
+    run = load_run(tmp_path / "run")
+    env = make_eval_env(run.recipe, 3, seed=0, split="test")
+    batch = collect_episodes(env, build_policy(run, seed=policy_seed(0, "test")), 2)  # eval.max_attempts: 2
+    env.close()
+    done = batch["next", "done"].reshape(3, -1)
+    solved = []
+    for b in range(3):
+        end = int(done[b].nonzero()[0]) if done[b].any() else done.shape[1] - 1
+        position = batch["next", keys.FINAL_STATE][b, end].double()
+        open_goals = torch.tensor(GOALS)[~torch.tensor(result["scenarios"][b]["blocked"]).bool()]
+        solved.append(bool(((open_goals - position).norm(dim=-1) < GOAL_RADIUS).any()))
+        assert result["attempts"][b] == int(batch["next", keys.ATTEMPT].reshape(3, -1)[b, end])
+    assert result["successes"] == solved and result["success_rate"] == pytest.approx(sum(solved) / 3, abs=1e-6)
+    # and its repeats by hand: attempts after a failure whose action lies within δ_z of one that failed before
+    z = run.normalizers.key_feature.normalize(batch[keys.ACTION_CHUNK].flatten(-2))  # failures.feature: action
+    attempt, failed = batch["next", keys.ATTEMPT].reshape(3, -1), batch["next", keys.FAILURE].reshape(3, -1)
+    after_failure = repeats = 0
+    for b in range(3):
+        end = int(done[b].nonzero()[0]) if done[b].any() else done.shape[1] - 1
+        recorded = []
+        for t in range(end + 1):
+            if attempt[b, t] <= (attempt[b, t - 1] if t else 0):
+                continue
+            if recorded:
+                after_failure += 1
+                repeats += any(float((z[b, t] - f).square().sum()) < result["delta_z"] for f in recorded)
+            if failed[b, t]:
+                recorded.append(z[b, t])
+    assert result["repeat_failure_rate"] == pytest.approx(repeats / max(after_failure, 1), abs=1e-9)
     # the normalizer it was given was fitted and travels in its checkpoint
     state = torch.load(tmp_path / "run" / "experts" / "policy.pt", weights_only=True)["state_dict"]
     low = [v for k, v in state.items() if k.endswith("normalizers.observation.low")]

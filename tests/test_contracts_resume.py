@@ -1,4 +1,4 @@
-"""Issue 8 contracts of training: --resume compares every expert's stored record with the recipe, an
+"""Contracts of training: --resume compares every expert's stored record with the recipe, an
 interrupted training continues mid-way (to the same weights), checkpoints carry what defines them."""
 
 import json
@@ -7,12 +7,13 @@ import pytest
 import torch
 import yaml
 
-from ccdp.cli import main
-from ccdp.data import load_demos, record_demos, save_demos
+from ccdp.cli.parser import main
+from ccdp.demos.dataset import load_demos, record_demos, save_demos
 from ccdp.errors import CheckpointError
-from ccdp.run import load_run
-from ccdp.recipe import load_recipe
-from ccdp.training import LossLog, train_run
+from ccdp.runs.loading import load_run
+from ccdp.config.load import load_recipe
+from ccdp.train.log import LossLog
+from ccdp.train.loop import train_run
 
 CCDP = {"task": "reach2d", "seed": 0, "horizon": {"history": 0, "predict": 1, "execute": 1},
         "demos": {"episodes": 8},

@@ -1,4 +1,4 @@
-"""DDP training (issue 12 item 5): `torchrun --nproc_per_node 2 -m ccdp train` on the CPU (gloo). Rank 0 writes
+"""DDP training: `torchrun --nproc_per_node 2 -m ccdp train` on the CPU (gloo). Rank 0 writes
 the run — the same files as a one-process training, each log row once — the weights equal a one-process
 training's up to summation order, and the run evaluates."""
 
@@ -12,11 +12,13 @@ import pytest
 import torch
 import yaml
 
-from ccdp import distributed
-from ccdp.cli import main
-from ccdp.data import record_demos, save_demos
-from ccdp.run import load_run
-from ccdp.training_log import read_log
+from ccdp.train import distributed
+from ccdp.cli.parser import main
+from ccdp.demos.dataset import record_demos, save_demos
+from ccdp.runs.loading import load_run
+from ccdp.train.log import read_log
+
+pytestmark = pytest.mark.slow  # subprocesses or long trainings: `pytest -m "not slow"` skips them
 
 GOOD = Path(__file__).parent / "recipes_good"
 

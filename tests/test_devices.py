@@ -7,13 +7,13 @@ import json
 import pytest
 import torch
 
-from ccdp.cli import main
+from ccdp.cli.parser import main
 from ccdp.errors import CCDPError
 from ccdp.experts import build_expert
-from ccdp.experts.checkpoint import safe_load
-from ccdp.policy import CCDPPolicy
-from ccdp.run import build_networks, load_run
-from ccdp.recipe import load_recipe
+from ccdp.util.files import safe_load
+from ccdp.policy.policy import CCDPPolicy
+from ccdp.runs.loading import build_networks, load_run
+from ccdp.config.load import load_recipe
 from ccdp.tasks import make_env
 from tiny_runs import tiny_reach2d
 

@@ -1,11 +1,11 @@
-"""benchmarks/diagnosis.py: the sub-graphs it samples and its seeding (the probe itself needs a trained run)."""
+"""benchmarks/studies/diagnosis.py: the sub-graphs it samples and its seeding (the probe itself needs a trained run)."""
 
 import importlib.util
 from pathlib import Path
 
 import torch
 
-_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "diagnosis.py"
+_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "studies" / "diagnosis.py"
 _spec = importlib.util.spec_from_file_location("diagnosis", _PATH)
 diagnosis = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(diagnosis)

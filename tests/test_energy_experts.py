@@ -8,7 +8,7 @@ import math
 import pytest
 import torch
 
-from ccdp.cli import main
+from ccdp.cli.parser import main
 from ccdp.diffusion import build_schedule
 from ccdp.experts import build_expert
 from ccdp.experts.energy import EnergyNet
@@ -102,7 +102,7 @@ def test_energy_recipe_trains_saves_loads_and_evaluates(tmp_path):
     assert main(["run", str(recipe), "--out", str(out)]) == 0
     results = json.loads((out / "results.json").read_text())
     assert results["episodes"] == 4
-    from ccdp.run import load_run
+    from ccdp.runs.loading import load_run
 
     trained = load_run(out)
     assert isinstance(trained.experts["state"].net, EnergyNet)

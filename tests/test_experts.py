@@ -348,8 +348,8 @@ def test_residual_expert_is_its_frozen_base_plus_a_trained_correction(tmp_path):
     with it and receives no gradient."""
     from pathlib import Path
 
-    from ccdp.recipe import load_recipe
-    from ccdp.training import build_networks
+    from ccdp.config.load import load_recipe
+    from ccdp.runs.loading import build_networks
 
     recipe = load_recipe(Path(__file__).resolve().parents[1] / "recipes" / "button_pressing" / "ccdp_summed.yaml")
     assert recipe.experts["recovery"]["residual"] == "prior"

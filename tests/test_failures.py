@@ -7,7 +7,8 @@ from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from ccdp import keys
-from ccdp.failures import FailureMemory, registered_key_features
+from ccdp.policy.memory import FailureMemory
+from ccdp.tasks.key_features import registered_key_features
 from ccdp.tasks import make_env
 
 NOWHERE = (0.0, 0.95)  # between the goals of reach2d: always a failure

@@ -1,4 +1,4 @@
-"""The per-step fast path (issue 12) and fused expert evaluation (issue 10) change no result.
+"""The per-step fast path and fused expert evaluation change no result.
 
 * the sampling memos (time embedding per (batch, k), normalized conditions per tensor) give the
   very bits of a computation without them, and follow in-place writes, refits and parameter updates;

@@ -5,7 +5,7 @@ import torch
 from tensordict import TensorDict
 
 from ccdp import keys
-from ccdp.evaluation import episode_metrics, wilson_interval
+from ccdp.evaluate.metrics import episode_metrics, wilson_interval
 
 
 def trajectory(actions, failure, success, done, implicit_ok=None, implicit_counts=None, subgoals=None):

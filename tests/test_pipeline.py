@@ -9,20 +9,28 @@ import pytest
 import torch
 import yaml
 
-from ccdp.cli import main
-from ccdp.data import load_demos, record_demos, save_demos
+from ccdp.cli.parser import main
+from ccdp.demos.dataset import load_demos, record_demos, save_demos
 from ccdp.errors import CheckpointError, DataError
-from ccdp.evaluation import evaluate
-from ccdp.run import TrainedRun, load_run
-from ccdp.recipe import load_recipe
-from ccdp.training import Normalizers, build_networks
+from ccdp.evaluate.rollout import evaluate
+from ccdp.runs.loading import TrainedRun, load_run
+from ccdp.config.load import load_recipe, resolve_recipe_dict
+from ccdp.runs.normalizers import Normalizers
+from ccdp.runs.loading import build_networks
+from ccdp import keys
+from ccdp.evaluate.rollout import collect_episodes, make_eval_env, policy_seed
+from ccdp.policy.assembly import build_policy
+from ccdp.tasks.key_features import key_feature
+from ccdp.tasks.reach2d import GOAL_RADIUS, GOALS
+
+pytestmark = pytest.mark.slow  # subprocesses or long trainings: `pytest -m "not slow"` skips them
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def tiny_recipe(tmp_path: Path, name: str = "ccdp", **overrides) -> Path:
     """The shipped reach2d recipe at test size (the smallest that trains a usable DP: ~30 s on one core)."""
-    cfg = yaml.safe_load((ROOT / "recipes" / "reach2d" / f"{name}.yaml").read_text())
+    cfg = resolve_recipe_dict(ROOT / "recipes" / "reach2d" / f"{name}.yaml")  # its base merged in
     cfg.pop("quick", None)
     for spec in cfg["experts"].values():
         if "hidden" in spec:
@@ -38,6 +46,23 @@ def tiny_recipe(tmp_path: Path, name: str = "ccdp", **overrides) -> Path:
     path = tmp_path / f"{name}.yaml"
     path.write_text(yaml.safe_dump(cfg, allow_unicode=True))
     return path
+
+
+def rollout_again(run_dir: Path, episodes: int, seed: int = 0, split: str = "test"):
+    """The frames of ``ccdp eval``'s episodes 0 … episodes-1 (one batch), collected here again -> (run, [B, T])."""
+    run = load_run(run_dir)
+    env = make_eval_env(run.recipe, episodes, seed=seed, split=split)
+    try:
+        return run, collect_episodes(env, build_policy(run, seed=policy_seed(seed, split)),
+                                     int(run.recipe.eval["max_attempts"]))
+    finally:
+        env.close()
+
+
+def episode_ends(batch) -> list[int]:
+    """Each env's first ``done`` frame: where the episode the metrics are read from ends."""
+    done = batch["next", "done"].reshape(batch.batch_size)
+    return [int(d.nonzero()[0]) if d.any() else done.shape[1] - 1 for d in done]
 
 
 @pytest.fixture(scope="module")
@@ -67,14 +92,43 @@ def test_results_json_fields(trained_dp):
         assert key in result
     assert result["task"] == "reach2d" and result["method"] == "dp"
     assert result["implicit_objective_rate"] is None
-    assert 0.0 <= result["success_rate"] <= 1.0 and 0.0 <= result["repeat_failure_rate"] <= 1.0
+    # recomputed from the episodes rolled out again, by hand: success judged from the physics (the robot's final
+    # position within GOAL_RADIUS of a goal its scenario left open), repeats from the attempts' actions — catches a
+    # success read off the wrong frame or episode, a repeat counted against the wrong failures, a wrong denominator
+    run, batch = rollout_again(trained_dp, 60)
+    ends = episode_ends(batch)
+    solved = []
+    for b, end in enumerate(ends):
+        position = batch["next", keys.FINAL_STATE][b, end].double()
+        open_goals = torch.tensor(GOALS)[~torch.tensor(result["scenarios"][b]["blocked"]).bool()]
+        solved.append(bool(((open_goals - position).norm(dim=-1) < GOAL_RADIUS).any()))
+    assert result["successes"] == solved
+    assert result["success_rate"] == pytest.approx(sum(solved) / 60, abs=1e-6)  # a float32 mean
+    z = run.normalizers.key_feature.normalize(key_feature(result["repeat_feature"])(batch, batch["next"]))
+    attempt, failed = batch["next", keys.ATTEMPT].reshape(60, -1), batch["next", keys.FAILURE].reshape(60, -1)
+    after_failure = repeats = 0
+    for b, end in enumerate(ends):
+        recorded = []  # the key features of this episode's failed attempts so far
+        for t in range(end + 1):
+            if attempt[b, t] <= (attempt[b, t - 1] if t else 0):
+                continue  # not a new attempt
+            if recorded:
+                after_failure += 1
+                repeats += any(float((z[b, t] - f).square().sum()) < result["delta_z"] for f in recorded)
+            if failed[b, t]:
+                recorded.append(z[b, t])
+    assert after_failure > 0 and result["repeat_failure_rate"] == pytest.approx(repeats / after_failure, abs=1e-9)
     assert result["mean_attempts"] == pytest.approx(sum(result["attempts"]) / 60)
     assert all(1 <= a <= 3 for a in result["attempts"])
     assert result["split"] == "test" and len(result["scenarios"]) == 60
     assert set(result["scenarios"][0]) == {"blocked", "start"}  # reach2d's hidden parameters
     lo, hi = result["success_ci95"]
     assert lo < result["success_rate"] < hi and hi - lo < 0.3
-    assert result["clipped_steps"] >= 0 and result["diverged_samples"] == 0
+    # the clamped denoising steps of the frames inside each first episode, summed by hand — catches counting the
+    # frames of the episodes the collector starts after, or dropping some chunks' counts
+    clipped = batch[keys.CLIPPED_STEPS].reshape(60, -1)
+    assert result["clipped_steps"] == sum(int(clipped[b, :end + 1].sum()) for b, end in enumerate(ends))
+    assert result["diverged_samples"] == 0
 
 
 def test_eval_does_not_depend_on_the_batch_size(trained_dp, tmp_path):
@@ -228,7 +282,7 @@ def test_reproduce_writes_table_and_figures(tmp_path):
 
 def test_deployment_api_as_the_readme_shows(trained_dp):
     """CCDPPolicy.from_run / reset / select_action / record_outcome, driving the env by hand."""
-    from ccdp.policy import CCDPPolicy
+    from ccdp.policy.policy import CCDPPolicy
     from ccdp.tasks import make_env
 
     policy = CCDPPolicy.from_run(trained_dp, device="cpu")

@@ -16,9 +16,10 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from ccdp.cli import main
+from ccdp.cli.parser import main
 from ccdp.errors import RecipeError
-from ccdp.recipe import Horizon, load_recipe
+from ccdp.config.schema import Horizon
+from ccdp.config.load import load_recipe
 
 HERE = Path(__file__).resolve().parent
 BAD = sorted((HERE / "recipes_bad").glob("*.yaml"))
@@ -146,7 +147,7 @@ def test_dp_star_selector_uses_mode_labels():
     assert grid.condition_shapes()["region"] == (6,)
 
 
-@pytest.mark.parametrize("path", sorted((HERE.parent / "recipes").glob("*/*.yaml")),
+@pytest.mark.parametrize("path", sorted(p for p in (HERE.parent / "recipes").glob("*/*.yaml") if not p.name.startswith("_")),
                          ids=lambda p: f"{p.parent.name}/{p.stem}")
 @pytest.mark.parametrize("quick", [False, True], ids=["full", "quick"])
 def test_shipped_recipes_are_valid(path, quick):
@@ -274,12 +275,12 @@ def test_missing_file_and_usage_errors(tmp_path, capsys):
 
 
 def test_keyboard_interrupt_exits_130(monkeypatch, capsys):
-    import ccdp.recipe
+    import ccdp.config.load
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(ccdp.recipe, "load_recipe", interrupted)
+    monkeypatch.setattr(ccdp.config.load, "load_recipe", interrupted)
     assert main(["recipe", "check", str(GOOD / "ccdp.yaml")]) == 130
 
 

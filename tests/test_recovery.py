@@ -10,16 +10,19 @@ from torchrl.envs import TransformedEnv
 
 from ccdp import keys
 from ccdp.composers import compose
-from ccdp.data import record_demos
+from ccdp.demos.dataset import record_demos
 from ccdp.diffusion import DDIMSampler, build_schedule
 from ccdp.errors import RecipeError
 from ccdp.experts import build_expert
-from ccdp.failures import FailureMemory
-from ccdp.policy import CCDPPolicy
-from ccdp.recipe import load_recipe
-from ccdp.recovery import pair_mask, synthesize
+from ccdp.policy.memory import FailureMemory
+from ccdp.policy.policy import CCDPPolicy
+from ccdp.config.load import load_recipe
+from ccdp.train.recovery import pair_mask, synthesize
 from ccdp.tasks import make_env, task_info
-from ccdp.training import LossLog, Normalizers, fit_expert, merge_rows
+from ccdp.train.log import LossLog
+from ccdp.runs.normalizers import Normalizers
+from ccdp.train.fit import fit_expert
+from ccdp.train.data import merge_rows
 
 SHAPES = {"observation": (2,), "failure": (2,)}
 ACTION_SHAPE = (1, 2)
@@ -190,7 +193,7 @@ def test_zero_failures_sample_exactly_as_the_failure_free_graph(tiny):
 def test_a_chunk_s_key_feature_comes_from_the_demos_or_from_the_task_s_model():
     """final_state of synthesized chunks: the nearest demonstration's; of a chunk alone (no demos, the candidates'
     rejection): the task's model where it has one (OP: the release point), else refused naming the key."""
-    from ccdp.recovery import synthetic_key_feature
+    from ccdp.tasks.key_features import synthetic_key_feature
 
     chunks = torch.rand(5, 8, 3)
     demos = TensorDict({keys.ACTION_CHUNK: chunks.flip(0), keys.FINAL_STATE: torch.arange(10.0).view(5, 2)}, [5])

@@ -4,7 +4,7 @@ import torch
 from tensordict import TensorDict
 
 from ccdp import keys
-from ccdp.regions import RegionSelector, num_regions, region_index, region_labels
+from ccdp.policy.regions import RegionSelector, num_regions, region_index, region_labels
 
 
 def test_grid_index_is_row_major_and_clamped():
@@ -56,11 +56,14 @@ def test_training_records_region_shares_that_frequency_mode_needs(tmp_path):
 
     import pytest
 
-    from ccdp.data import record_demos
+    from ccdp.demos.dataset import record_demos
     from ccdp.errors import CheckpointError
-    from ccdp.run import TrainedRun, _region_frequencies
-    from ccdp.recipe import load_recipe
-    from ccdp.training import demo_rows, save_region_frequencies, Normalizers
+    from ccdp.runs.loading import TrainedRun
+    from ccdp.policy.assembly import _region_frequencies
+    from ccdp.config.load import load_recipe
+    from ccdp.train.data import demo_rows
+    from ccdp.runs.directory import save_region_frequencies
+    from ccdp.runs.normalizers import Normalizers
 
     recipe_path = Path(__file__).resolve().parents[1] / "recipes" / "reach2d" / "dp_star.yaml"
     recipe = load_recipe(recipe_path, overrides=["selector.mode=frequency"])

@@ -19,7 +19,9 @@ import pytest
 import torch
 import yaml
 
-from ccdp.cli import main
+from ccdp.cli.parser import main
+
+pytestmark = pytest.mark.slow  # subprocesses or long trainings: `pytest -m "not slow"` skips them
 
 COMMON = {"task": "reach2d", "seed": 0, "horizon": {"history": 0, "predict": 1, "execute": 1},
           "demos": {"episodes": 16}, "diffusion": {"schedule": "cosine", "steps": 10},
@@ -247,7 +249,8 @@ def test_the_largest_training_is_submitted_first_counting_a_set_experts_encoder(
     largest training, although its trunks are the smallest; a bigger set_size makes the run larger."""
     from pathlib import Path
 
-    from ccdp.reproduce import plan_jobs, training_work
+    from ccdp.reproduce.jobs import plan_jobs
+    from ccdp.reproduce.scheduler import training_work
 
     tasks = ["door_opening", "button_pressing", "object_manipulation", "object_packing", "bartender"]
     jobs = plan_jobs(Path("runs/quick"), tasks=tasks, methods=["dp", "dp_star", "ccdp"], quick=True, seed=0,

@@ -1,4 +1,4 @@
-"""Samplers against the distributions they must produce, with exact ε for Gaussian data (issue 8 §3).
+"""Samplers against the distributions they must produce, with exact ε for Gaussian data.
 
 Data N(μ, σ²) per dimension: x_t ~ N(√ᾱ μ, v_t), v_t = ᾱσ² + 1 − ᾱ, so the exact noise
 prediction is ε*(x_t, t) = √(1−ᾱ)(x_t − √ᾱ μ) / v_t. Then every update of Ho et al. /

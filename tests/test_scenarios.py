@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from ccdp.data import record_demos
+from ccdp.demos.dataset import record_demos
 from ccdp.tasks import make_env
 
 

@@ -9,7 +9,7 @@ import torch
 from tensordict import TensorDict
 
 from ccdp import keys
-from ccdp.cli import main
+from ccdp.cli.parser import main
 from ccdp.experts import build_expert
 
 SLOTS, D = 4, 2
@@ -138,24 +138,25 @@ def test_set_recipe_runs_and_its_rows_avoid_every_member(tmp_path):
     assert json.loads((out / "results.json").read_text())["episodes"] == 6
     record = json.loads((out / "recovery" / "recovery.json").read_text())
     stats = record["sources"][0]
-    assert stats["rows"] > 0 and 1.0 <= stats["mean_set_size"] <= 3.0
-    assert 0.0 <= record["check"]["near_failure_recovery"] <= 1.0
 
-    from ccdp.recovery import feature_normalizer, synthesize_sets
-    from ccdp.run import load_run
+    from ccdp.tasks.key_features import feature_normalizer
+    from ccdp.train.recovery import synthesize_sets
+    from ccdp.runs.loading import load_run
 
     trained = load_run(out)
-    from ccdp.data import load_demos
+    from ccdp.demos.dataset import load_demos
 
     demos, _ = load_demos(out / "demos")
     source = trained.recipe.experts["recovery"]["data"]
     from ccdp.diffusion import build_sampler, build_schedule
 
     sampler = build_sampler(trained.recipe.sampler, build_schedule(trained.recipe.diffusion))
+    seeds = trained.recipe.plan.networks["recovery"].seeds  # the training's seeds (ccdp.config.seeds)
     rows, _ = synthesize_sets(trained.experts, source, demos, feature="action",
                               action_normalizer=trained.normalizers.action,
                               observation_normalizer=trained.normalizers.observation, sampler=sampler,
-                              action_shape=trained.recipe.action_shape, generator=torch.Generator().manual_seed(0))
+                              action_shape=trained.recipe.action_shape,
+                              generator=torch.Generator().manual_seed(seeds.synthesis(0)))  # the training's draw
     norm = feature_normalizer("action", demos, trained.normalizers.action)
     z_members = norm.normalize(rows[keys.FAILURE_FEATURES])  # [M, slots, d_z]
     z_action = norm.normalize(trained.normalizers.action.unnormalize(rows["action"]).flatten(1))
@@ -163,3 +164,28 @@ def test_set_recipe_runs_and_its_rows_avoid_every_member(tmp_path):
     mask = rows[keys.FAILURE_MASK]
     assert mask.any(-1).all() and (mask.sum(-1) <= 3).all()
     assert (gap[mask] > 0.3).all()  # every kept action is further than δ_z from every member of its set
+
+    # the recorded statistics against what they count. rows: the rows the training's own synthesis draw gives
+    # (synthesized again above) — catches a count of candidates or of kept pairs recorded as the rows
+    assert stats["rows"] == rows.batch_size[0]
+    # mean_set_size: the members the sets actually hold (each of the S·T sets has `size` members, the other A - size
+    # actions are candidates) — catches sets built one larger or smaller than the recorded size ...
+    S, A, T, K = source["states"], source["actions_per_state"], source["sets_per_state"], source["set_size"]
+    assert stats["candidate_rows"] == S * T * A - round(stats["mean_set_size"] * S * T)
+    # ... and the size drawn from U{1 … K}: mean (K + 1) / 2, within 4 standard errors (sd² = (K² − 1) / 12) of
+    # S·T = 240 draws — catches sizes drawn from {0 … K−1} (mean 1) or {1 … K−1} (mean 1.5)
+    assert abs(stats["mean_set_size"] - (K + 1) / 2) < 4 * ((K * K - 1) / 12 / (S * T)) ** 0.5
+    # near_failure_recovery: the hole check's own draw (seed NAME/check; 256 of the rows' sets) sampled again from
+    # the trained recovery expert and judged by hand: the share of samples within δ_z of some member of their set —
+    # catches the prior's share recorded as the recovery's, or "near" judged against padding slots or one member only
+    g = torch.Generator().manual_seed(seeds.check)
+    pick = torch.randint(rows.batch_size[0], (min(256, rows.batch_size[0]),), generator=g)
+    td = TensorDict({keys.FAILURE_FEATURES: rows[keys.FAILURE_FEATURES][pick], keys.FAILURE_MASK: mask[pick],
+                     keys.OBSERVATION: rows[keys.OBSERVATION][pick]}, batch_size=[pick.numel()])
+    samples = sampler.sample(trained.experts["recovery"], td, trained.recipe.action_shape, generator=g)
+    z_samples = norm.normalize(trained.normalizers.action.unnormalize(samples).flatten(1))
+    near = 0
+    for z, members, filled in zip(z_samples, z_members[pick], mask[pick]):
+        near += any(float((z - m).square().sum()) < source["delta_z"] for m in members[filled])
+    assert record["check"]["samples"] == pick.numel()
+    assert record["check"]["near_failure_recovery"] == pytest.approx(near / pick.numel(), abs=1e-9)

@@ -380,7 +380,7 @@ def test_a_holding_palm_does_not_collide_and_a_released_one_does():
 
 def test_the_grasp_tolerates_the_position_noise_of_a_learned_policy():
     """Plans with N(0, (5 mm)²) on every position coordinate of every waypoint still move the cheapest mass each
-    primitive moves (the guarded grasp; ``benchmarks/object_manipulation_diagnosis.py`` measures larger noise)."""
+    primitive moves (the guarded grasp; ``benchmarks/studies/object_manipulation_diagnosis.py`` measures larger noise)."""
     n = 12
     prims = np.repeat(np.arange(N), n)
     env = om.ObjectManipulation(batch_size=N * n, seed=18, execute=8)

@@ -1,24 +1,29 @@
-"""Training logs (issue 12 item 6): RUN/train_log.csv with a phase column, a validation loss on held-out
+"""Training logs: RUN/train_log.csv with a phase column, a validation loss on held-out
 demonstrations (overall and per noise-level bucket) that leaves the training untouched, TorchRL's CSVLogger
 beside it, and `ccdp plot-train RUN`."""
 
 import csv
 import importlib.util
+import math
 from pathlib import Path
 
 import pytest
 import torch
 import yaml
 
-from ccdp.cli import main
-from ccdp.data import load_demos, record_demos
-from ccdp.recipe import load_recipe
-from ccdp.run import expert_seed, load_run, train_seed_of
-from ccdp.training import ValidationLoss, train_run
-from ccdp.training_data import TrainingData, heldout_episodes, record_heldout
-from ccdp.training_log import COLUMNS, read_log
-from ccdp.training_plan import FitStep
+from ccdp.cli.parser import main
+from ccdp.demos.dataset import load_demos, record_demos
+from ccdp.config.load import load_recipe
+
+from ccdp.runs.loading import load_run
+from ccdp.train.fit import ValidationLoss
+from ccdp.train.loop import train_run
+from ccdp.train.data import TrainingData, heldout_episodes, record_heldout
+from ccdp.train.log import COLUMNS, read_log
+from ccdp.train.plan import FitStep
 from ccdp.diffusion import build_schedule
+from ccdp import keys
+from ccdp.runs.loading import build_networks
 
 GOOD = Path(__file__).parent / "recipes_good"
 
@@ -53,7 +58,47 @@ def test_log_has_phases_that_do_not_overwrite_each_other(trained):
     rows = read_log(trained / "train_log.csv")
     by_phase = {p: [r["step"] for r in rows if r["expert"] == "net" and r["phase"] == p] for p in ("demos", "recovery")}
     assert by_phase["demos"] == [0, 25, 50, 75, 100] == by_phase["recovery"]  # two series, each from step 0
-    assert all(r["loss"] > 0 and r["lr"] >= 0 and r["grad_norm"] > 0 for r in rows)  # lr: 0 at the cosine's end
+    # lr: the warm-up then cosine schedule in closed form, as the scheduler leaves it after step s (the rate of step
+    # s + 1; 0 at the cosine's end) — catches a wrong warm-up length, a cosine that does not end at 0, lr logged
+    # from another phase's schedule or before its step
+    recipe = load_recipe(trained / "recipe.yaml")
+    train = recipe.train_for("net")
+    steps, base = int(train["steps"]), float(train["lr"])
+    warmup = min(100, steps // 10)
+    for r in rows:
+        k = r["step"] + 1
+        factor = (k + 1) / warmup if k < warmup else 0.5 * (1 + math.cos(math.pi * (k - warmup) / (steps - warmup)))
+        assert r["lr"] == pytest.approx(base * factor, rel=1e-5, abs=1e-12), r
+    assert rows[-1]["lr"] == 0.0
+    # loss, grad_norm: the demonstrations phase's step 0 recomputed by hand — the network's initialization (seed
+    # net/init), the fitting's first draws (seed net: an epoch's permutation, t, ε, the observation's dropout; the
+    # failure is null on every demonstration), its ε-MSE and the gradient's norm before clipping — catches a loss
+    # logged after the optimizer step, from the EMA weights or scaled, and a norm logged after clipping
+    demos, _ = load_demos(trained / "demos")
+    normalizers = load_run(trained).normalizers
+    schedule = build_schedule(recipe.diffusion)
+    net = build_networks(recipe)["net"]
+    net.normalizers["observation"].fit(demos[keys.OBSERVATION])
+    net.core.set_action_normalizer(normalizers.action)
+    a0_all = normalizers.action.normalize(demos[keys.ACTION_CHUNK])
+    M = a0_all.shape[0]
+    batch = min(int(train["batch_size"]), M)
+    g = torch.Generator().manual_seed(recipe.plan.networks["net"].seeds.demos)
+    idx = torch.randperm(M, generator=g)[:batch]
+    t = torch.randint(0, schedule.num_steps, (batch,), generator=g)
+    noise = torch.randn(a0_all[idx].shape, generator=g)
+    null = {"observation": torch.rand(batch, generator=g) < float(recipe.experts["net"]["condition_dropout"]),
+            "failure": torch.ones(batch, dtype=torch.bool)}
+    conditions = {"observation": demos[keys.OBSERVATION][idx],
+                  "failure": torch.zeros(batch, net.condition_dims["failure"])}
+    net.train()
+    eps = net.predict(schedule.add_noise(a0_all[idx], noise, t), t, conditions, null_mask=null)
+    loss = (eps - noise).square().mean()
+    loss.backward()
+    norm = torch.cat([p.grad.flatten() for p in net.parameters() if p.grad is not None]).norm()
+    first = next(r for r in rows if r["phase"] == "demos" and r["step"] == 0)
+    assert first["loss"] == pytest.approx(float(loss.detach()), rel=1e-5)
+    assert first["grad_norm"] == pytest.approx(float(norm), rel=1e-5)
 
 
 def test_validation_loss_on_held_out_demos_per_noise_bucket(trained):
@@ -82,7 +127,7 @@ def test_logged_validation_loss_is_the_saved_weights_on_the_held_out_demos(train
     validation = data.validation_for(step, run.experts)
     assert not validation.present["failure"].any()  # held-out demos carry no failure: it is null
     schedule = build_schedule(run.recipe.diffusion)
-    seed = expert_seed(train_seed_of(run.recipe), "net/recovery")
+    seed = run.recipe.plan.networks["net"].seeds.recovery
     recomputed = ValidationLoss(validation, schedule, seed=seed)(run.experts["net"])
     logged = [r for r in read_log(trained / "train_log.csv") if r["phase"] == "recovery"][-1]
     assert logged["val_loss"] == pytest.approx(recomputed["val_loss"], rel=1e-4)

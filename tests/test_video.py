@@ -1,4 +1,4 @@
-"""Videos of an evaluation episode (ccdp.video): a short reach2d episode of an untrained-but-built policy."""
+"""Videos of an evaluation episode (ccdp.evaluate.video): a short reach2d episode of an untrained-but-built policy."""
 
 import sys
 from pathlib import Path
@@ -11,13 +11,14 @@ pytest.importorskip("imageio_ffmpeg")
 import imageio.v2 as iio  # noqa: E402
 
 from ccdp import keys  # noqa: E402
-from ccdp.data import record_demos  # noqa: E402
+from ccdp.demos.dataset import record_demos  # noqa: E402
 from ccdp.errors import CCDPError  # noqa: E402
-from ccdp.run import TrainedRun  # noqa: E402
-from ccdp.recipe import load_recipe  # noqa: E402
+from ccdp.runs.loading import TrainedRun  # noqa: E402
+from ccdp.config.load import load_recipe  # noqa: E402
 from ccdp.tasks import make_env  # noqa: E402
-from ccdp.training import Normalizers, build_networks  # noqa: E402
-from ccdp.video import record_episode, roll_out_frames  # noqa: E402
+from ccdp.runs.normalizers import Normalizers  # noqa: E402
+from ccdp.runs.loading import build_networks  # noqa: E402
+from ccdp.evaluate.video import record_episode, roll_out_frames  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 W, H, FPS = 96, 72, 10  # small and sparse: fast under a software OpenGL
@@ -50,8 +51,8 @@ def test_record_episode_writes_a_decodable_mp4_with_motion(untrained_run, tmp_pa
 
 def test_the_video_replays_the_scored_episode(untrained_run):
     """The episode rolled out under the frame hook is the one the evaluation's collector scores."""
-    from ccdp.evaluation import collect_episodes, make_eval_env, policy_seed
-    from ccdp.run import build_policy
+    from ccdp.evaluate.rollout import collect_episodes, make_eval_env, policy_seed
+    from ccdp.policy.assembly import build_policy
 
     frames = []
     info = roll_out_frames(untrained_run, frames.append, episode=2, fps=FPS, width=W, height=H)

@@ -7,10 +7,13 @@ import pytest
 import torch
 
 from ccdp import keys
-from ccdp.cli import main
-from ccdp.evaluation import collect_episodes, collect_in_workers, make_eval_env, policy_seed
-from ccdp.run import build_policy, load_run
+from ccdp.cli.parser import main
+from ccdp.evaluate.rollout import collect_episodes, collect_in_workers, make_eval_env, policy_seed
+from ccdp.policy.assembly import build_policy
+from ccdp.runs.loading import load_run
 from tiny_runs import tiny_reach2d
+
+pytestmark = pytest.mark.slow  # subprocesses or long trainings: `pytest -m "not slow"` skips them
 
 
 @pytest.fixture(scope="module")

@@ -5,13 +5,15 @@ from pathlib import Path
 
 import yaml
 
+from ccdp.config.load import resolve_recipe_dict
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def tiny_reach2d(tmp_path: Path, method: str = "dp", *, episodes: int = 5, residual: bool = False) -> Path:
     """``recipes/reach2d/METHOD.yaml`` with small networks, 150 training steps, 20 diffusion steps and
     ``episodes`` test episodes; ``residual``: the recovery expert corrects the frozen prior (``residual: prior``)."""
-    cfg = yaml.safe_load((ROOT / "recipes" / "reach2d" / f"{method}.yaml").read_text())
+    cfg = resolve_recipe_dict(ROOT / "recipes" / "reach2d" / f"{method}.yaml")  # its base merged in
     cfg.pop("quick", None)
     for spec in cfg["experts"].values():
         if "hidden" in spec:

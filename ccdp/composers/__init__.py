@@ -1,4 +1,4 @@
-"""Composers: expert graphs compiled to one TensorDictModule writing the composed ε (DESIGN.md §5)."""
+"""Composers: expert graphs compiled to one TensorDictModule writing the composed ε."""
 
 from ccdp.composers.compose import FOREACH_SETS, ComposedEps, compose
 from ccdp.composers.graph import Composition, ExpertNode, Node, Term, format_formula, parse_graph

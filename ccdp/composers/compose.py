@@ -17,7 +17,7 @@ Evaluation, per call (one denoising step):
   shared denoiser) are evaluated in ONE stacked call per step, the foreach members
   included (:mod:`ccdp.composers.fused`; ``fuse=False`` evaluates each alone).
 - A lone expert (DP's ``graph: policy``) is called directly, and the module reads
-  and writes the TensorDict through :mod:`ccdp.tdio` (per-step cost, issue 12).
+  and writes the TensorDict through :mod:`ccdp.tdio` (per-step cost).
 - Non-finite guard (``nonfinite="base"``, the default): where a term's ε is not
   finite for a batch element (or failure member), that element uses the base ε
   for that term, i.e. the term contributes 0 there. ``nonfinite="propagate"``
@@ -274,7 +274,7 @@ def compose(
     nonfinite: str = "base",
     fuse: bool = True,
 ) -> ComposedEps:
-    """Compiles ``graph`` (a spec of DESIGN.md §5 or a parsed node) over ``experts``.
+    """Compiles ``graph`` (a graph spec or a parsed node) over ``experts``.
 
     Args:
         graph: ``"policy"``, ``{"base": ..., "terms": [...]}``, or a node from :func:`parse_graph`.

@@ -1,4 +1,4 @@
-"""Fused evaluation of the experts that share one network (issue 10, fused expert evaluation).
+"""Fused evaluation of the experts that share one network.
 
 Views of one nullable network (``{from: net, conditions: [...]}`` in a recipe, e.g. the prior =
 the network with every condition null, the state expert, the recovery expert) differ only in

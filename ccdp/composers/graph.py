@@ -1,4 +1,4 @@
-"""Expert graphs: parsing, validation and the formula (DESIGN.md §5).
+"""Expert graphs: parsing, validation and the formula.
 
 Grammar::
 

@@ -8,6 +8,7 @@ bad input the same way: one line, ``KEY: must be >= 1, got 0``.
 from __future__ import annotations
 
 import math
+import os
 import re
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -34,6 +35,43 @@ def integer(minimum: int | None = None, maximum: int | None = None, nullable: bo
             raise RecipeError(f"must be >= {minimum}, got {value}", key=key)
         if maximum is not None and value > maximum:
             raise RecipeError(f"must be <= {maximum}, got {value}", key=key)
+        return value
+
+    return check
+
+
+# ------------------------------------------------------------ bounds
+#: seeds (``seed``, ``train.seed``) are < 2**63: torch's generators take 64-bit seeds, and numpy's SeedSequence
+#: entropy of a seed is then at most two 32-bit words (ccdp/config/seeds.py, ccdp/tasks/scenarios.py)
+SEED_LIMIT = 2**63
+#: generous fixed caps of the counts no memory estimate covers (the shipped recipes stay far below them)
+MAX_WIDTH = 2**20  # a network's integer option (hidden width, embedding size, kernel): 1 048 576
+MAX_BATCH = 2**20  # rows of a training batch, scenes rolled out at once
+MAX_EPISODES = 10**6  # demonstration / evaluation episodes
+MAX_ATTEMPTS = 10**4  # attempts per episode (eval.max_attempts): each is a rollout segment and a curve point
+MAX_SAMPLES = 2**16  # chunks drawn per scene (candidates.count), SMC particles, sets and slots
+MAX_STEPS = 10**5  # diffusion steps, corrector steps, noise levels
+MAX_OPTIMIZER_STEPS = 10**9  # train.steps, train.epochs
+
+
+def machine_memory() -> int:
+    """This machine's physical memory in bytes (64 GiB where the system does not say)."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, ValueError, OSError):
+        return 64 * 2**30
+
+
+def gib(size: float) -> str:
+    return f"{size / 2**30:.3g} GiB"
+
+
+def seed(nullable: bool = False) -> Check:
+    """A seed: an integer, 0 <= s < 2**63 (:data:`SEED_LIMIT`)."""
+    def check(value: Any, key: str) -> Any:
+        value = integer(0, nullable=nullable)(value, key)
+        if value is not None and value >= SEED_LIMIT:
+            raise RecipeError(f"must be < 2**63 (a 63-bit seed), got {value}", key=key)
         return value
 
     return check
@@ -96,12 +134,12 @@ def sequence(value: Any, key: str) -> list:
     return list(value)
 
 
-def integer_list(minimum: int) -> Check:
+def integer_list(minimum: int, maximum: int | None = None) -> Check:
     def check(value: Any, key: str) -> list[int]:
         items = sequence(value, key)
         if not items:
             raise RecipeError("must not be empty", key=key)
-        return [integer(minimum)(item, f"{key}[{i}]") for i, item in enumerate(items)]
+        return [integer(minimum, maximum)(item, f"{key}[{i}]") for i, item in enumerate(items)]
 
     return check
 
@@ -117,14 +155,14 @@ def cli_int(value: Any, flag: str, minimum: int | None = None, maximum: int | No
     return integer(minimum, maximum)(value, flag)
 
 
-def cli_int_list(value: Any, flag: str, minimum: int | None = None) -> list[int]:
+def cli_int_list(value: Any, flag: str, minimum: int | None = None, maximum: int | None = None) -> list[int]:
     """A comma-separated list of integers (``0,1,2``), each checked; not empty, no repeats."""
     if not isinstance(value, str) or not value.strip():
         raise RecipeError(f"must be a comma-separated list of integers, got {value!r}", key=flag)
     items = [item.strip() for item in value.split(",")]
     if any(not item for item in items):
         raise RecipeError(f"must be a comma-separated list of integers, got {value!r}", key=flag)
-    out = [cli_int(item, flag, minimum) for item in items]
+    out = [cli_int(item, flag, minimum, maximum) for item in items]
     if len(set(out)) != len(out):
         raise RecipeError(f"lists a value twice: {value!r}", key=flag)
     return out

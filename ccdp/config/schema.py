@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import os
 import re
 import tempfile
@@ -13,7 +14,8 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
-from ccdp.config.checks import Check, boolean, choice, integer, integer_list, mapping, name, number
+from ccdp.config.checks import (MAX_ATTEMPTS, MAX_BATCH, MAX_EPISODES, MAX_OPTIMIZER_STEPS, MAX_SAMPLES, MAX_STEPS,
+                                Check, boolean, choice, integer, integer_list, mapping, name, number, seed)
 from ccdp.errors import RecipeError
 
 
@@ -29,46 +31,49 @@ ABSENT = object()  # an option without a default: checked only when given
 GRAPH_EXPERT = "graph"  # candidates.expert naming the composed graph rather than one expert
 
 # ------------------------------------------------------------------ the schema
-# section -> {option: (default or ABSENT, check)}. Unknown options are errors.
+# section -> {option: (default or ABSENT, check)}. Unknown options are errors. Every count has an upper bound
+# (ccdp/config/checks.py: generous fixed caps here; validate.py adds the memory estimates of what they multiply).
 TRAIN = {
-    "epochs": (100, integer(1, nullable=True)),  # null when steps are given
-    "steps": (None, integer(1, nullable=True)),  # optimizer steps; when given, it replaces epochs
-    "batch_size": (1024, integer(1)),
+    "epochs": (100, integer(1, MAX_OPTIMIZER_STEPS, nullable=True)),  # null when steps are given
+    "steps": (None, integer(1, MAX_OPTIMIZER_STEPS, nullable=True)),  # optimizer steps; when given, it replaces epochs
+    "batch_size": (1024, integer(1, MAX_BATCH)),
     "lr": (1.0e-4, number(above=0)),
     "weight_decay": (1.0e-6, number(0)),
     "ema": (0.995, number(0, below=1)),
-    "seed": (None, integer(0, nullable=True)),
+    "seed": (None, seed(nullable=True)),
 }
 SECTIONS: dict[str, dict[str, tuple[Any, Check]]] = {
-    "horizon": {"history": (ABSENT, integer(0)), "predict": (ABSENT, integer(1)), "execute": (ABSENT, integer(1))},
-    "demos": {"episodes": (200, integer(1))},
+    "horizon": {"history": (ABSENT, integer(0, MAX_STEPS)), "predict": (ABSENT, integer(1, MAX_STEPS)),
+                "execute": (ABSENT, integer(1, MAX_STEPS))},
+    "demos": {"episodes": (200, integer(1, MAX_EPISODES))},
     # delta_z here: the squared distance within which a new attempt counts as repeating a recorded failure
-    "failures": {"feature": ("action", name), "max_failures": (32, integer(1)), "delta_z": (0.3, number(above=0))},
+    "failures": {"feature": ("action", name), "max_failures": (32, integer(1, MAX_SAMPLES)), "delta_z": (0.3, number(above=0))},
     # K chunks per scene, those repeating a failure dropped, one kept (ccdp/candidates.py)
-    "candidates": {"count": (ABSENT, integer(1)), "reject": (True, boolean),
+    "candidates": {"count": (ABSENT, integer(1, MAX_SAMPLES)), "reject": (True, boolean),
                    "keep": ("first", choice("first", "likely", "farthest")), "expert": (ABSENT, name),
-                   "noise_levels": (5, integer(1)), "when": ("after_failure", choice("after_failure", "always")),
+                   "noise_levels": (5, integer(1, MAX_STEPS)), "when": ("after_failure", choice("after_failure", "always")),
                    "delta_z": (ABSENT, number(above=0))},  # the rejection's radius; default: failures.delta_z
     "train": TRAIN,
-    "eval": {"episodes": (100, integer(1)), "max_attempts": (ABSENT, integer(1)), "batch_size": (100, integer(1))},
+    "eval": {"episodes": (100, integer(1, MAX_EPISODES)), "max_attempts": (ABSENT, integer(1, MAX_ATTEMPTS)),
+             "batch_size": (100, integer(1, MAX_BATCH))},
     "selector": {"type": ("region", choice("region")), "regions": ("labels", choice("labels", "grid")),
-                 "bins": ([4, 4], integer_list(1)), "mode": ("uniform", choice("uniform", "frequency"))},
+                 "bins": ([4, 4], integer_list(1, MAX_SAMPLES)), "mode": ("uniform", choice("uniform", "frequency"))},
 }
 RECOVERY = {
     "feature": (ABSENT, name),  # default: failures.feature
     "delta_z": (0.3, number(above=0)),
     "delta_x": (0.05, number(above=0)),
-    "states": (1000, integer(1)),
-    "actions_per_state": (20, integer(1)),
+    "states": (1000, integer(1, MAX_EPISODES)),
+    "actions_per_state": (20, integer(1, MAX_SAMPLES)),
     "w_s": (0.8, number(0, 1)),
     "state_noise": (0.01, number(0)),
     "mode": ("far", choice("far", "near")),  # near: close pairs, for an experimental `op: not` expert
     "prior": (ABSENT, name),  # default: the graph's base expert
     "state": (ABSENT, name),  # default: the expert conditioned exactly on [observation]
     "sampler": (ABSENT, mapping),  # sampler drawing the candidate actions; default: the recipe's sampler
-    "set_size": (ABSENT, integer(1)),  # sets of 1 … set_size failures per row (a set-conditioned expert)
-    "sets_per_state": (ABSENT, integer(1)),  # sets drawn per state group (default 8)
-    "slots": (ABSENT, integer(1)),  # rows padded to this many set slots (filled in: failures.max_failures)
+    "set_size": (ABSENT, integer(1, MAX_SAMPLES)),  # sets of 1 … set_size failures per row (a set-conditioned expert)
+    "sets_per_state": (ABSENT, integer(1, MAX_SAMPLES)),  # sets drawn per state group (default 8)
+    "slots": (ABSENT, integer(1, MAX_SAMPLES)),  # rows padded to this many set slots (filled in: failures.max_failures)
 }
 DATA_SOURCES = {"demos": {}, "recovery": RECOVERY}
 TOP_LEVEL_KEYS = ("task", "method", "task_args", "seed", "plugins", "horizon", "demos", "experts", "graph", "failures",
@@ -123,6 +128,7 @@ class Recipe:
     source: str | None
     graph_node: Any  # the parsed graph (a ccdp.composers Node)
     dims: TaskDims = dataclasses.field(repr=False)
+    schedule: Any = dataclasses.field(default=None, repr=False, compare=False)  # built once, by validation
 
     def __repr__(self) -> str:
         return f"Recipe(source={self.source!r}, task={self.task!r}, experts={list(self.experts)})"
@@ -191,6 +197,16 @@ class Recipe:
         return self.cfg["selector"]
 
     # experts
+    @functools.cached_property
+    def plan(self):
+        """The recipe compiled (:func:`ccdp.config.plan.compile_recipe`), once: what every stage reads."""
+        from ccdp.config.plan import compile_recipe
+
+        return compile_recipe(self)
+
+    def __getstate__(self) -> dict:  # a copy or a pickled recipe (a task process) compiles its own plan
+        return {k: v for k, v in self.__dict__.items() if k != "plan"}
+
     def is_view(self, expert: str) -> bool:
         return "from" in self.experts[expert]
 

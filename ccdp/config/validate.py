@@ -11,7 +11,8 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
-from ccdp.config.checks import (_describe, first_line, integer, mapping, resolve_train, sequence, text,
+from ccdp.config.checks import (MAX_SAMPLES, MAX_STEPS, _describe, boolean, first_line, gib, integer,
+                               machine_memory, mapping, number, resolve_train, seed, sequence, text,
                                train_keys_have_effect)
 from ccdp.errors import CCDPError, RecipeError
 
@@ -39,8 +40,8 @@ def validate(cfg: dict, source: str | None) -> Recipe:
     else:
         out["method"] = None if cfg["method"] is None else text(cfg["method"], "method")
     info = _task_info(out["task"])
-    out["task_args"] = mapping(cfg.get("task_args") or {}, "task_args")
-    out["seed"] = integer(0)(cfg.get("seed", 0), "seed")
+    out["task_args"] = _task_args(cfg.get("task_args") or {}, info)
+    out["seed"] = seed()(cfg.get("seed", 0), "seed")
     out["horizon"] = _horizon(cfg.get("horizon"), info)
     out["demos"] = check_section(cfg.get("demos"), SECTIONS["demos"], "demos")
     out["failures"] = check_section(cfg.get("failures"), SECTIONS["failures"], "failures")
@@ -61,10 +62,12 @@ def validate(cfg: dict, source: str | None) -> Recipe:
     out["train"] = resolve_train(cfg.get("train"), check_section(cfg.get("train"), TRAIN, "train"), "train")
     out["eval"] = check_section(cfg.get("eval"), SECTIONS["eval"], "eval")
     out["eval"].setdefault("max_attempts", info.default_budget)
+    _check_sampling_memory(out, schedule, dims)
+    _check_synthesis_memory(out, dims)
     if cfg.get("quick") is not None:
         out["quick"] = _check_quick(cfg, source)
     recipe = Recipe(cfg={k: out[k] for k in TOP_LEVEL_KEYS if k in out}, source=source,
-                    graph_node=graph_node, dims=dims)
+                    graph_node=graph_node, dims=dims, schedule=schedule)
     return recipe
 
 
@@ -91,6 +94,30 @@ def _task_info(task: str):
     if task not in registered_tasks():
         raise RecipeError(f"unknown task {task!r} (registered: {', '.join(registered_tasks())})", key="task")
     return task_info(task)
+
+
+def _task_args(spec: Any, info) -> dict:
+    """``task_args``: the keyword arguments of the task's ``configure``, each of its declared type and range
+    (:meth:`ccdp.tasks.base.TaskEnv.declared_options`)."""
+    args = mapping(spec, "task_args")
+    options = info.options
+    for arg, value in args.items():
+        key = f"task_args.{arg}"
+        if arg not in options:
+            known = f"known: {', '.join(options)}" if options else f"{info.name} takes none"
+            raise RecipeError(f"unknown task argument for {info.name} ({known})", key=key)
+        kind, low, high = options[arg]
+        if kind is bool:
+            boolean(value, key)
+        elif kind is int:
+            integer(low, high)(value, key)
+        elif kind is float:
+            number(low, high)(value, key)
+        elif kind is str:
+            text(value, key)
+        elif kind is not object and not isinstance(value, kind):
+            raise RecipeError(f"must be a {kind.__name__}, got {_describe(value)}", key=key)
+    return args
 
 
 def _horizon(spec: Any, info) -> dict:
@@ -296,9 +323,62 @@ def _diffusion(diffusion: Any, sampler: Any):
 
     diffusion = {"schedule": "cosine", "steps": 100, **mapping(diffusion or {}, "diffusion")}
     sampler = {"type": "ddpm", "clip_x0": 1.0, **mapping(sampler or {}, "sampler")}
+    _at_most(diffusion.get("steps"), MAX_STEPS, "diffusion.steps")  # before the schedule's tables are built
+    corrector = sampler.get("corrector")
+    if isinstance(corrector, Mapping):
+        _at_most(corrector.get("particles"), MAX_SAMPLES, "sampler.corrector.particles")
+        _at_most(corrector.get("steps"), MAX_STEPS, "sampler.corrector.steps")
     schedule = build_schedule(diffusion)
     build_sampler(sampler, schedule)
     return diffusion, sampler, schedule
+
+
+def _at_most(value: Any, bound: int, key: str) -> None:
+    """An upper bound checked before a builder sees the value (which checks the rest: type, lower bound)."""
+    if isinstance(value, int) and not isinstance(value, bool) and value > bound:
+        raise RecipeError(f"must be <= {bound}, got {value}", key=key)
+
+
+def _check_sampling_memory(out: dict, schedule, dims: TaskDims) -> None:
+    """The sampler draws the noise of every step up front: scenes × candidates × particles × (1 + steps) chunks
+    of L·d_a floats. Refused when that would take more than half of this machine's memory."""
+    from ccdp.diffusion import SAMPLERS
+
+    sampler = out["sampler"]
+    own_steps = sampler.get("steps", SAMPLERS["ddim"][1]["steps"]) if sampler["type"] == "ddim" else None
+    steps = schedule.num_steps if own_steps is None else int(own_steps)
+    corrector = sampler.get("corrector")
+    factors = {"eval.batch_size": out["eval"]["batch_size"],
+               "candidates.count": (out.get("candidates") or {}).get("count", 1),
+               "sampler.corrector.particles": (corrector.get("particles", 8) if isinstance(corrector, Mapping)
+                                               and corrector.get("type") == "smc" else 1)}
+    chunk = out["horizon"]["predict"] * dims.action_dim
+    need = math.prod(factors.values()) * (1 + steps) * chunk * 4
+    budget = machine_memory() // 2
+    if need > budget:
+        key = max(factors, key=factors.get)
+        product = " × ".join(f"{k} {v}" for k, v in factors.items() if v > 1)
+        raise RecipeError(f"too large for this machine: {product} × {1 + steps} steps × {chunk} action values "
+                          f"need {gib(need)} of noise, more than half its memory ({gib(budget)})", key=key)
+
+
+def _check_synthesis_memory(out: dict, dims: TaskDims) -> None:
+    """A recovery source synthesizes states × actions_per_state (× sets_per_state) rows of one chunk and its
+    conditions: refused when they would take more than half of this machine's memory."""
+    row = (out["horizon"]["predict"] * dims.action_dim + sum(dims.conditions.values())) * 4
+    budget = machine_memory() // 2
+    for network, spec in out["experts"].items():
+        sources = spec.get("data")
+        listed = isinstance(sources, list)
+        for i, source in enumerate(sources if listed else [sources] if sources else []):
+            if source.get("source") != "recovery":
+                continue
+            rows = source["states"] * source["actions_per_state"] * source.get("sets_per_state", 1)
+            if rows * row > budget:
+                key = f"experts.{network}.data" + (f"[{i}]" if listed else "")
+                raise RecipeError(f"too large for this machine: {rows} synthesized rows of {row} bytes need "
+                                  f"{gib(rows * row)}, more than half its memory ({gib(budget)})",
+                                  key=f"{key}.states")
 
 
 def _check_recovery_samplers(experts: dict[str, dict], schedule) -> None:

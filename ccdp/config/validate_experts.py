@@ -6,8 +6,10 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import Any
 
-from ccdp.config.checks import _describe, mapping, name, number, sequence, train_keys_have_effect
-from ccdp.config.schema import DATA_SOURCES, FAILURE, FAILURE_SET_CONDITION, REGION, TRAIN, VIEW_KEYS, TaskDims, check_section, data_sources
+from ccdp.config.checks import (MAX_WIDTH, _describe, gib, machine_memory, mapping, name, number, sequence,
+                               train_keys_have_effect)
+from ccdp.config.schema import (DATA_SOURCES, EXPERT_KEYS, FAILURE, FAILURE_SET_CONDITION, REGION, TRAIN, VIEW_KEYS,
+                                TaskDims, check_section, data_sources)
 from ccdp.errors import RecipeError
 
 
@@ -73,6 +75,7 @@ def _network(entry: dict, key: str, types: Iterable[str], dims: TaskDims, select
         raise RecipeError(f"unknown expert type {_describe(kind)} (registered: {', '.join(types)})",
                           key=f"{key}.type")
     spec = dict(entry)
+    _check_widths(entry, key)
     spec["conditions"] = _conditions(entry.get("conditions", []), f"{key}.conditions")
     for i, condition in enumerate(spec["conditions"]):
         if condition not in dims.conditions:
@@ -84,6 +87,28 @@ def _network(entry: dict, key: str, types: Iterable[str], dims: TaskDims, select
     if "residual" in entry:
         spec["residual"] = name(entry["residual"], f"{key}.residual")
     return spec
+
+
+def _check_widths(entry: dict, key: str) -> None:
+    """Every integer of a network's own options (hidden widths, embedding sizes, ...) is <= MAX_WIDTH: larger
+    layers cannot be held (the parameter estimate of :func:`check_architectures` then covers their product)."""
+    for option, value in entry.items():
+        if option in EXPERT_KEYS:
+            continue
+        items = list(enumerate(value)) if isinstance(value, (list, tuple)) else [(None, value)]
+        for i, item in items:
+            if isinstance(item, int) and not isinstance(item, bool) and item > MAX_WIDTH:
+                where = f"{key}.{option}" + ("" if i is None else f"[{i}]")
+                raise RecipeError(f"must be <= {MAX_WIDTH}, got {item}", key=where)
+
+
+def _largest_option(entry: dict) -> str | None:
+    """The network option with the largest integer (the likeliest cause of a too large network), if any."""
+    sizes = {option: max((v for v in (value if isinstance(value, (list, tuple)) else [value])
+                          if isinstance(v, int) and not isinstance(v, bool)), default=0)
+             for option, value in entry.items() if option not in EXPERT_KEYS}
+    sizes = {option: size for option, size in sizes.items() if size > 0}
+    return max(sizes, key=sizes.get) if sizes else None
 
 
 def _missing_condition(condition: str, dims: TaskDims, selector: dict | None) -> str:
@@ -169,8 +194,30 @@ def check_architectures(experts: dict[str, dict], dims: TaskDims, horizon: dict)
     shapes = {condition: (dim,) for condition, dim in dims.conditions.items()}
     try:
         with torch.device("meta"):
-            build_experts(experts, action_shape=(horizon["predict"], dims.action_dim), condition_shapes=shapes)
+            built = build_experts(experts, action_shape=(horizon["predict"], dims.action_dim), condition_shapes=shapes)
     except RecipeError as error:
         raise error.located(prefix="experts") from None
     except Exception:  # noqa: BLE001 - meta-device limits of a user's factory are not recipe errors
-        pass
+        return
+    _check_parameters(built, experts)
+
+
+#: bytes per parameter while a network trains: float32 weights, gradients, Adam's two moments, the EMA copy
+TRAINING_BYTES_PER_PARAMETER = 4 * 5
+
+
+def _check_parameters(built: dict, experts: dict[str, dict]) -> None:
+    """A network whose training state (:data:`TRAINING_BYTES_PER_PARAMETER` per parameter) would take more than
+    half of this machine's memory is refused, naming its largest option."""
+    budget = machine_memory() // 2
+    for network, module in built.items():
+        parameters = getattr(module, "parameters", None)
+        if network not in experts or "from" in experts[network] or not callable(parameters):
+            continue
+        count = sum(p.numel() for p in parameters())
+        need = count * TRAINING_BYTES_PER_PARAMETER
+        if need > budget:
+            option = _largest_option(experts[network])
+            raise RecipeError(f"too large for this machine: {count} parameters need {gib(need)} to train "
+                              f"(weights, gradients, Adam, EMA), more than half its memory ({gib(budget)})",
+                              key=f"experts.{network}" + (f".{option}" if option else ""))

@@ -22,7 +22,7 @@ A sampler may carry a corrector (:mod:`ccdp.diffusion.correctors`: SMC particles
 Feynman–Kac weights, or Langevin steps), which hooks into the same loop through
 ``corrector.start`` / ``run.after_step`` / ``run.select``.
 
-Cost (issue 12): at batch 1 a step's tensor ops, not the network's flops, set the time. The loop
+Cost: at batch 1 a step's tensor ops, not the network's flops, set the time. The loop
 therefore looks the coefficients of every visited step up in a table computed once per schedule,
 dtype, device and settings (:meth:`Sampler.coefficient_table`; the same float64 arithmetic, cast
 the same way, as :meth:`Sampler.step`, so the same bits), hands the ε module timestep tensors

@@ -1,4 +1,4 @@
-"""Experts: conditional denoisers ε_θ(a^k, k, c) as TensorDict modules (DESIGN.md §4).
+"""Experts: conditional denoisers ε_θ(a^k, k, c) as TensorDict modules.
 
 Built-in types (``type:`` in a recipe): ``mlp``, ``unet`` and ``set_mlp`` (a set-conditioned recovery
 expert, :mod:`ccdp.experts.set_recovery`). User code adds

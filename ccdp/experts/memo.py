@@ -3,7 +3,7 @@
 During one ``Sampler.sample`` call an expert sees the same condition tensors at every step, and
 the same timestep at every row; only the noisy action changes. At batch 1 normalizing a
 condition or running the time embedding's MLP costs as much as a hidden layer, so the experts
-keep the results here (issue 12, per-step overhead):
+keep the results here:
 
 * :class:`TensorMemo` maps a key to a result that depends on some tensors (the parameters or
   buffers it was computed from, the input itself); an entry is valid only while every one of

@@ -2,8 +2,8 @@ r"""A set-conditioned recovery expert: one network ε(a | {z_1 … z_N}) for the
 
 CCDP's paper composition adds one term per recorded failure, Σ_i w_z (ε_z(a | z_i) − ε_prior). Each
 term carves one hole, but their sum is not the ε of "avoid all of them": with many failures the
-holes leak (button pressing at N = 16: 4–6× the product's mass near old failures, README
-"Diagnosis"). The set expert is conditioned on the memory itself, so "avoid every z_i" is learned,
+holes leak (button pressing at N = 16: 4–6× the product's mass near old failures,
+docs/results/history.md). The set expert is conditioned on the memory itself, so "avoid every z_i" is learned,
 not assembled — it composes as one term, ``{expert: recovery, weight: w}`` (with
 ``{value: 0, after_failure: w}`` so that it stays out until something failed).
 
@@ -21,7 +21,7 @@ Normalization: the elements share one per-dimension range (:class:`SetNormalizer
 filled and empty slot of the training rows); the mask is mapped {0, 1} → {−1, 1} by a fixed range.
 
 Training data: ``data: {source: recovery, set_size: K}`` synthesizes sets of 1 … K failures per
-state and keeps the actions that are further than δ_z from every member (:mod:`ccdp.recovery`).
+state and keeps the actions that are further than δ_z from every member (:mod:`ccdp.train.recovery`).
 """
 
 from __future__ import annotations

@@ -35,6 +35,7 @@ so a policy can seed per-episode noise.
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
 from typing import Any, Callable, ClassVar
 
@@ -94,7 +95,24 @@ class TaskEnv(EnvBase):
     num_subgoals: ClassVar[int] = 1
     memory_records: ClassVar[str] = "failure"
     demo_args: ClassVar[dict] = {}  # task_args under which the demonstrator records
+    # task_args a recipe may give, name -> (type, low, high) (None: unbounded); those of configure's signature
+    # not listed here are declared by their default's type (see declared_options)
+    task_options: ClassVar[dict[str, tuple[type, Any, Any]]] = {}
     substeps: ClassVar[int] = 100  # physics steps per waypoint of the default controller
+
+    @classmethod
+    def declared_options(cls) -> dict[str, tuple[type, Any, Any]]:
+        """The keyword arguments :meth:`configure` takes, name -> (type, low, high), checked by recipe
+        validation: :attr:`task_options`, over the parameters of ``configure``'s signature (typed by their
+        defaults: bool, int, float or str; ``object``, any value, for one without a usable default)."""
+        options: dict[str, tuple[type, Any, Any]] = {}
+        for parameter in list(inspect.signature(cls.configure).parameters.values())[1:]:
+            if parameter.kind not in (parameter.POSITIONAL_OR_KEYWORD, parameter.KEYWORD_ONLY):
+                continue
+            default = parameter.default
+            kind = type(default) if isinstance(default, (bool, int, float, str)) else object
+            options[parameter.name] = (kind, None, None)
+        return {**options, **cls.task_options}
 
     @classmethod
     def chunk_features(cls) -> tuple[str, ...]:
@@ -205,7 +223,7 @@ class TaskEnv(EnvBase):
     def frame(self, i: int) -> None:
         """Call the frame hook for scene ``i`` (after a kinematic move: bodies placed directly); no-op without one.
 
-        The hook must not change the scene's ``MjData`` (ccdp.video renders from a copy), and it may be
+        The hook must not change the scene's ``MjData`` (ccdp.evaluate.video renders from a copy), and it may be
         called before derived quantities (``xpos``) are up to date with ``qpos`` / ``mocap_pos``.
         """
         hook = self.frame_hook

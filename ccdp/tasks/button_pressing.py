@@ -29,7 +29,7 @@ r + 0.02 does not). r was chosen so that uniform random presses in the
 square (what DP does when it ignores its failures) find the button within 30
 presses with probability ≈ 0.73 once the button's disc is cut by the
 square's edges (1 - (1 - π r²)^30 = 0.77 without that cut); see
-``benchmarks/ideal_button_search.py``.
+``benchmarks/studies/ideal_button_search.py``.
 
 The observation x_t is the finger's position (x, y, z): it carries no
 information about the button (by design; the state expert then equals the

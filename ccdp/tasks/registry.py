@@ -74,6 +74,11 @@ class TaskInfo:
         return self.cls.key_feature_dims(predict)
 
     @property
+    def options(self) -> dict[str, tuple[type, object, object]]:
+        """The task arguments (a recipe's ``task_args``) the task declares: name -> (type, low, high)."""
+        return self.cls.declared_options()
+
+    @property
     def chunk_features(self) -> tuple[str, ...]:
         return self.cls.chunk_features()
 

@@ -3,11 +3,8 @@
 # The memory records the cups already filled (TaskEnv.memory_records = "subgoal"), z = where the pour
 # landed; the recovery expert steers the next pour away from them. The history term stays on (a fill is
 # not a failure to stop following).
-task: bartender
+extends: _base.yaml
 method: ccdp_paper
-seed: 0
-horizon: {history: 2, predict: 8, execute: 4}
-demos: {episodes: 300}
 experts:
   prior: {type: mlp, conditions: [], hidden: [256, 512, 1024]}
   state: {type: mlp, conditions: [observation], hidden: [256, 512, 1024]}
@@ -28,13 +25,7 @@ graph:
     - {expert: history, weight: 1.0}
     - {expert: recovery, foreach: failures, weight: 1.0}
 failures: {feature: final_state, delta_z: 0.3, max_failures: 8}
-diffusion: {schedule: cosine, steps: 100}
-sampler: {type: ddpm}
-train: {steps: 1500, batch_size: 256, lr: 3.0e-3}
-eval: {episodes: 100, max_attempts: 6, batch_size: 100}
-quick:   # fast (README, quick scale): 256³ nets, 3000 steps, DDIM 25 steps
-  demos: {episodes: 150}
+quick:
+  demos: {}   # merges nothing: places experts after demos in the quick section
   experts: {prior: {hidden: [256, 256, 256]}, state: {hidden: [256, 256, 256]}, history: {hidden: [256, 256, 256]},
             recovery: {hidden: [256, 256, 256], train: {steps: 2000}}}
-  train: {steps: 3000}
-  sampler: {type: ddim, steps: 25, eta: 0.0}

@@ -1,13 +1,10 @@
 # The paper's plain composition (eq. 5: every weight 1, Table I's δ_z, DDPM 100 steps): the baseline
-# beside recipes/button_pressing/ccdp.yaml, the setting chosen on the val split (README, issue 10).
+# beside ccdp.yaml, the setting chosen on the val split (docs/results/history.md).
 # CCDP on button_pressing (paper §V-B): ε̂ = prior + w_s·(state − prior) + Σ_failures w_z·(recovery(z_i) − prior).
 # Key feature z = the action (the pressed target). The recovery expert learns, from data synthesized
 # with prior + w_s·(state − prior) (§IV-C), to sample targets further than δ_z from a failed one.
-task: button_pressing
+extends: _base.yaml
 method: ccdp_paper
-seed: 0
-horizon: {history: 0, predict: 1, execute: 1}
-demos: {episodes: 2000}
 experts:
   prior: {type: mlp, conditions: [], hidden: [256, 256, 256]}
   state: {type: mlp, conditions: [observation], hidden: [256, 256, 256]}
@@ -18,7 +15,7 @@ experts:
     residual: prior        # ε_recovery = ε_prior (frozen) + Δ: the composed difference is Δ alone
     zero_init: true        # Δ starts at 0
     offset_from: failure   # the net also sees a^k − z: the hole is a radial function of it
-    train: {lr: 3.0e-3, steps: 20000}   # a hole this small needs long training (3000 steps: hole ratio 0.94)
+    train: {lr: 3.0e-3, steps: 20000}   # a hole this small needs long training
     data: {source: recovery, feature: action, delta_z: 0.16, delta_x: 0.05,
            states: 1000, actions_per_state: 20, w_s: 0.8, state_noise: 0.01}
 graph:
@@ -27,12 +24,6 @@ graph:
     - {expert: state, weight: 1.0}
     - {expert: recovery, foreach: failures, weight: 1.0}
 failures: {feature: action, delta_z: 0.16, max_failures: 30}
-diffusion: {schedule: cosine, steps: 100}
-sampler: {type: ddpm}
-train: {steps: 3000, batch_size: 1024, lr: 1.0e-3}
-eval: {episodes: 100, max_attempts: 30, batch_size: 100}
 quick:
-  demos: {episodes: 1000}
-  train: {steps: 1000}
+  train: {}   # merges nothing: places experts after train in the quick section
   experts: {recovery: {train: {steps: 4000}}}
-  eval: {episodes: 100}

@@ -1,15 +1,8 @@
 # CCDP with a set-conditioned recovery expert: ε_recovery(a | {z_1 … z_N}) replaces the sum of one term per
-# failure (which leaks as N grows). ccdp.yaml without its candidate chunks.
-# CCDP on door_opening (paper eq. 5):
-#   ε̂ = prior + w_s·(state − prior) + w_h·(history − prior) + Σ_failures w_z·(recovery(z_i) − prior)
-# with w_h = 1 before the first failure and 0 after it (§IV-B: do not follow a failed history).
-# Key feature z = the 8-waypoint action chunk; the recovery expert learns, from data synthesized with
-# prior + w_s·(state − prior) (§IV-C), to sample chunks further than δ_z from a failed one.
-task: door_opening
+# failure (which leaks as N grows). ccdp.yaml without its candidate chunks; the composition, key feature and
+# recovery data otherwise as ccdp_paper.yaml's.
+extends: _base.yaml
 method: ccdp_set
-seed: 0
-horizon: {history: 2, predict: 8, execute: 8}
-demos: {episodes: 400}
 experts:
   prior: {type: mlp, conditions: [], hidden: [256, 512, 1024]}
   state: {type: mlp, conditions: [observation], hidden: [256, 512, 1024]}
@@ -31,10 +24,3 @@ graph:
     - {expert: history, weight: {value: 1.0, after_failure: 0.0}}
     - {expert: recovery, weight: {value: 0.0, after_failure: 1.0}}   # one term, once something failed
 failures: {feature: action, delta_z: 0.3, max_failures: 8}
-diffusion: {schedule: cosine, steps: 100}
-sampler: {type: ddpm}
-train: {steps: 1500, batch_size: 256, lr: 3.0e-3}   # Table I trains 100 epochs of batch 32; we train by steps
-eval: {episodes: 100, max_attempts: 5, batch_size: 100}
-quick:
-  demos: {episodes: 200}
-  eval: {episodes: 100}

@@ -3,14 +3,11 @@
 # Key feature z = the executed primitive (one-hot); synthesized chunks are labelled by the task's own
 # classifier (ObjectManipulation.classify_primitive). The recovery expert learns to sample another
 # primitive than z^f, keeping the demonstrated frequencies among the others (so the order survives).
-# p = 8 (see dp.yaml). No history term: with p = 8 every attempt starts at the rest state with the
+# p = 8 (see _base.yaml). No history term: with p = 8 every attempt starts at the rest state with the
 # history at rest (the env restarts it after a failure), so h is constant in every demonstration and a
 # history expert only repeats the state expert (the paper's w_h after a failure is 0 anyway).
-task: object_manipulation
+extends: _base.yaml
 method: ccdp_paper
-seed: 0
-horizon: {history: 2, predict: 8, execute: 8}
-demos: {episodes: 300}
 experts:
   prior: {type: mlp, conditions: [], hidden: [256, 512, 1024]}
   state: {type: mlp, conditions: [observation], hidden: [256, 512, 1024]}
@@ -29,13 +26,7 @@ graph:
     - {expert: state, weight: 1.0}
     - {expert: recovery, foreach: failures, weight: 1.0}
 failures: {feature: primitive, delta_z: 0.5, max_failures: 4}
-diffusion: {schedule: cosine, steps: 100}
-sampler: {type: ddim, steps: 10, eta: 0.0}   # DDIM 10: see the README (val-state label shares; 10x cheaper)
-train: {steps: 1500, batch_size: 256, lr: 3.0e-3}
-eval: {episodes: 100, max_attempts: 3, batch_size: 100}
 quick:
-  demos: {episodes: 300}
-  train: {steps: 1500}
   experts:
     recovery:
       train: {steps: 1500}

@@ -1,10 +1,8 @@
 # CCDP with a set-conditioned recovery expert: after one-arm AND two-arm failed, one network that has seen
-# that set (the sum of two recovery terms reaches push in only 40 % of samples). Otherwise ccdp.yaml.
-task: object_manipulation
+# that set (the sum of two recovery terms rarely reaches push). ccdp.yaml without its candidate chunks; the
+# key feature and recovery data as ccdp_paper.yaml's.
+extends: _base.yaml
 method: ccdp_set
-seed: 0
-horizon: {history: 2, predict: 8, execute: 8}
-demos: {episodes: 300}
 experts:
   prior: {type: mlp, conditions: [], hidden: [256, 512, 1024]}
   state: {type: mlp, conditions: [observation], hidden: [256, 512, 1024]}
@@ -24,13 +22,7 @@ graph:
     - {expert: state, weight: 1.0}
     - {expert: recovery, weight: {value: 0.0, after_failure: 1.0}}   # one term, once something failed
 failures: {feature: primitive, delta_z: 0.5, max_failures: 4}
-diffusion: {schedule: cosine, steps: 100}
-sampler: {type: ddim, steps: 10, eta: 0.0}   # DDIM 10: see the README (val-state label shares; 10x cheaper)
-train: {steps: 1500, batch_size: 256, lr: 3.0e-3}
-eval: {episodes: 100, max_attempts: 3, batch_size: 100}
 quick:
-  demos: {episodes: 300}
-  train: {steps: 1500}
   experts:
     recovery:
       train: {steps: 1500}

@@ -5,11 +5,8 @@
 # a failure into the same basket; ccdp/tasks/object_packing/__init__.py). A failure is a cube left on a
 # full basket's stack, so the recovery expert learns to place elsewhere than z^f. The failure memory lasts
 # the whole episode (all twelve placements, across the sub-goals).
-task: object_packing
+extends: _base.yaml
 method: ccdp_paper
-seed: 0
-horizon: {history: 0, predict: 8, execute: 8}
-demos: {episodes: 300}
 experts:
   prior: {type: mlp, conditions: [], hidden: [256, 512, 1024]}
   state: {type: mlp, conditions: [observation], hidden: [256, 512, 1024]}
@@ -28,10 +25,3 @@ graph:
     - {expert: state, weight: 1.0}
     - {expert: recovery, foreach: failures, weight: 1.0}
 failures: {feature: final_state, delta_z: 0.3, max_failures: 8}
-diffusion: {schedule: cosine, steps: 100}
-sampler: {type: ddpm}
-train: {steps: 4000, batch_size: 1024, lr: 3.0e-3}   # 1000 x 256: 23 % of DP's releases between baskets, 4000 x 1024: 0 % (README)
-eval: {episodes: 100, max_attempts: 20, batch_size: 100}
-quick:
-  demos: {episodes: 150}
-  train: {steps: 1000, batch_size: 256}   # the former budget, for the quick reproduction's 15 min (README)

@@ -1,13 +1,9 @@
 # ccdp.yaml (the set-conditioned recovery expert) without its candidate chunks, as on door_opening and
-# object_manipulation: the same experts (a reproduction that runs both trains them once).
-# Val, training seed 0: 0.69 against ccdp.yaml's 1.00 — without candidates the learned chunks still release
-# between the baskets, and the failures they cause fill the memory (README, "Issue targets", OP).
+# object_manipulation: the same experts (a reproduction that runs both trains them once). Without candidates
+# the learned chunks still release between the baskets, and the failures they cause fill the memory (docs/results/history.md).
 # Key feature z = the final state, (x, y) where the cube came to rest; the memory lasts the whole episode.
-task: object_packing
+extends: _base.yaml
 method: ccdp_set
-seed: 0
-horizon: {history: 0, predict: 8, execute: 8}
-demos: {episodes: 300}
 experts:
   prior: {type: mlp, conditions: [], hidden: [256, 512, 1024]}
   state: {type: mlp, conditions: [observation], hidden: [256, 512, 1024]}
@@ -27,10 +23,3 @@ graph:
     - {expert: state, weight: 1.0}
     - {expert: recovery, weight: {value: 0.0, after_failure: 1.0}}   # one term, once something failed
 failures: {feature: final_state, delta_z: 0.3, max_failures: 8}
-diffusion: {schedule: cosine, steps: 100}
-sampler: {type: ddpm}
-train: {steps: 4000, batch_size: 1024, lr: 3.0e-3}   # 1000 x 256: 23 % of DP's releases between baskets, 4000 x 1024: 0 % (README)
-eval: {episodes: 100, max_attempts: 20, batch_size: 100}
-quick:
-  demos: {episodes: 150}
-  train: {steps: 1000, batch_size: 256}

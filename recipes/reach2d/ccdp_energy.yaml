@@ -1,34 +1,13 @@
 # CCDP with energy-parameterized experts (ccdp/experts/energy.py): ε_i = ∇_a E_i, so the composed ε is the
-# gradient of Σ γ_i E_i and the composition is a product of densities at every step. Otherwise ccdp.yaml.
-# CCDP on reach2d: ε̂ = prior + w_s·(state − prior) + Σ_failures w_z·(recovery(z_i) − prior).
-# The recovery expert learns, from data synthesized with prior + w_s·(state − prior), to sample
-# actions whose key feature (the action) is further than δ_z from a failed one.
-task: reach2d
+# gradient of Σ γ_i E_i and the composition is a product of densities at every step. Otherwise ccdp_paper.yaml,
+# trained 3000 steps (quick 2000).
+extends: ccdp_paper.yaml
 method: ccdp_energy
-seed: 0
-horizon: {history: 0, predict: 1, execute: 1}
-demos: {episodes: 300}
 experts:
-  prior: {type: mlp, conditions: [], hidden: [128, 128, 128], parameterization: energy}
-  state: {type: mlp, conditions: [observation], hidden: [128, 128, 128], parameterization: energy}
-  recovery:
-    type: mlp
-    conditions: [failure]
-    hidden: [128, 128, 128]
-    parameterization: energy
-    data: {source: recovery, feature: action, delta_z: 0.3, delta_x: 0.05,
-           states: 200, actions_per_state: 20, w_s: 0.8, state_noise: 0.01}
-graph:
-  base: prior
-  terms:
-    - {expert: state, weight: 1.0}
-    - {expert: recovery, foreach: failures, weight: 1.0}
-failures: {feature: action, delta_z: 0.3, max_failures: 8}
-diffusion: {schedule: cosine, steps: 100}
-sampler: {type: ddpm}
-train: {steps: 3000, batch_size: 256, lr: 1.0e-2}
-eval: {episodes: 100, max_attempts: 3, batch_size: 100}
+  prior: {parameterization: energy}
+  state: {parameterization: energy}
+  recovery: {hidden: [128, 128, 128], parameterization: energy}   # hidden as ccdp_paper's: keeps the key order
+train: {steps: 3000}
 quick:
-  demos: {episodes: 200}
+  demos: {}   # merges nothing: places train after demos in the quick section
   train: {steps: 2000}
-  eval: {episodes: 100}

@@ -2,12 +2,9 @@
 # instead of a recovery expert trained on FAR pairs (‖z − z^f‖² > δ_z, composed with AND), the "near" expert
 # is trained on CLOSE pairs (‖z − z^f‖² < δ_z: it samples around a failure) and is subtracted:
 #   ε̂ = prior + w_s·(state − prior) − Σ_failures w_z·(near(z_i) − prior)
-# Kept for comparison only (benchmarks/avoidance.py); not a default.
-task: reach2d
+# Kept for comparison only (benchmarks/studies/avoidance.py); not a default.
+extends: _base.yaml
 method: ccdp_not
-seed: 0
-horizon: {history: 0, predict: 1, execute: 1}
-demos: {episodes: 300}
 experts:
   prior: {type: mlp, conditions: [], hidden: [128, 128, 128]}
   state: {type: mlp, conditions: [observation], hidden: [128, 128, 128]}
@@ -23,11 +20,7 @@ graph:
     - {expert: state, weight: 1.0}
     - {expert: near, foreach: failures, op: not, weight: 1.0}
 failures: {feature: action, delta_z: 0.3, max_failures: 8}
-diffusion: {schedule: cosine, steps: 100}
-sampler: {type: ddpm}
-train: {steps: 3000, batch_size: 256, lr: 1.0e-2}
-eval: {episodes: 100, max_attempts: 3, batch_size: 100}
+train: {steps: 3000}
 quick:
-  demos: {episodes: 200}
+  demos: {}   # merges nothing: places train after demos in the quick section
   train: {steps: 2000}
-  eval: {episodes: 100}

@@ -1,13 +1,10 @@
 # The paper's plain composition (eq. 5: every weight 1, Table I's δ_z, DDPM 100 steps): the baseline
-# beside recipes/reach2d/ccdp.yaml, the setting chosen on the val split (README, issue 10).
+# beside ccdp.yaml, the setting chosen on the val split (docs/results/history.md).
 # CCDP on reach2d: ε̂ = prior + w_s·(state − prior) + Σ_failures w_z·(recovery(z_i) − prior).
 # The recovery expert learns, from data synthesized with prior + w_s·(state − prior), to sample
 # actions whose key feature (the action) is further than δ_z from a failed one.
-task: reach2d
+extends: _base.yaml
 method: ccdp_paper
-seed: 0
-horizon: {history: 0, predict: 1, execute: 1}
-demos: {episodes: 300}
 experts:
   prior: {type: mlp, conditions: [], hidden: [128, 128, 128]}
   state: {type: mlp, conditions: [observation], hidden: [128, 128, 128]}
@@ -23,13 +20,3 @@ graph:
     - {expert: state, weight: 1.0}
     - {expert: recovery, foreach: failures, weight: 1.0}
 failures: {feature: action, delta_z: 0.3, max_failures: 8}
-diffusion: {schedule: cosine, steps: 100}
-sampler: {type: ddpm}
-# 6000 steps, quick and full (was 3000 / 2000 quick): val, CCDP seed 0, 1000 episodes: 0.86 vs 0.82 at 2000 —
-# the shorter training left 1.7 % of first targets off every goal disc, a tail the avoidance renormalizes
-# to 8.8 % by the third attempt (README, reach2d). Every reach2d method trains as long.
-train: {steps: 6000, batch_size: 256, lr: 1.0e-2}
-eval: {episodes: 100, max_attempts: 3, batch_size: 100}
-quick:
-  demos: {episodes: 200}
-  eval: {episodes: 100}

@@ -1,11 +1,8 @@
 # CCDP on reach2d with ONE shared denoiser (classifier-free-guidance style): the prior, state and recovery
 # experts are views of a network trained with condition dropout on the demonstrations and then on
 # demonstrations + synthesized recovery pairs; ε_recovery − ε_prior then carries no between-network error.
-task: reach2d
+extends: _base.yaml
 method: ccdp_shared
-seed: 0
-horizon: {history: 0, predict: 1, execute: 1}
-demos: {episodes: 300}
 experts:
   net:
     type: mlp
@@ -25,11 +22,7 @@ graph:
     - {expert: state, weight: 1.0}
     - {expert: recovery, foreach: failures, weight: 1.0}
 failures: {feature: action, delta_z: 0.3, max_failures: 8}
-diffusion: {schedule: cosine, steps: 100}
-sampler: {type: ddpm}
-train: {steps: 3000, batch_size: 256, lr: 1.0e-2}
-eval: {episodes: 100, max_attempts: 3, batch_size: 100}
+train: {steps: 3000}
 quick:
-  demos: {episodes: 200}
+  demos: {}   # merges nothing: places train after demos in the quick section
   train: {steps: 2000}
-  eval: {episodes: 100}

@@ -35,7 +35,7 @@ reached, the bottle still over the cup it poured into) shows where the last pour
 
 Budget: ``default_budget`` = 6 attempts for 4 cups.
 
-Departures from the first version of this task (measured, ``benchmarks/bartender_diagnosis.py``):
+Departures from the first version of this task (measured, ``benchmarks/studies/bartender_diagnosis.py``):
 
 - One executed chunk is one whole pour (it was two chunks of 4 waypoints: carry, then pour). With two
   chunks per attempt the learned policies could not tell from x_t and h_t which half of the pour they were

@@ -40,7 +40,7 @@ def sample_cups(rng: np.random.Generator) -> np.ndarray:
 
     Why slots and not cups anywhere on the table: with uniformly placed cups the learned multimodal experts
     (the state expert: "one of this scene's four cups") ignored the layout at our data and step budget
-    (benchmarks/bartender_diagnosis.py, README)."""
+    (benchmarks/studies/bartender_diagnosis.py, docs/results/history.md)."""
     radius = SLOT_JITTER * np.sqrt(rng.random(NUM_CUPS))
     angle = rng.uniform(0.0, 2.0 * np.pi, NUM_CUPS)
     cups = np.asarray(CUP_SLOTS) + radius[:, None] * np.c_[np.cos(angle), np.sin(angle)]

@@ -28,7 +28,7 @@ an internal force). Without these three rules one arm lifted the light cube
 in only 55 % of its jittered plans with σ = 5 mm of position noise (the
 press of a close waypoint 1 cm below the grasp pose, or the contact-weld
 fight, tripped the limit); with them 100 %
-(``benchmarks/object_manipulation_diagnosis.py``). A pinch grip holds by friction, so it carries
+(``benchmarks/studies/object_manipulation_diagnosis.py``). A pinch grip holds by friction, so it carries
 a bounded load: at every control tick the task reads the welds' constraint
 forces (``data.efc_force``: the active welds' rows lead the constraint
 arrays, six each, the first three their force in the world frame; a test
@@ -54,7 +54,7 @@ Action a_t: a waypoint of both hands [8] = (right x, y, z, grip, left x, y, z,
 grip), positions in metres in the world frame (the palm centre; the table top
 is z = 0), grip in [0, 1] (closed above 0.5). Bounds: x, y in ±0.35, z in
 [0.02, 0.35]. Horizon: H = 2, L = 8; the env's default p = 4 is Table I's,
-the recipes execute p = 8 (the README says why: measured). One attempt is
+the recipes execute p = 8 (docs/results/history.md says why: measured). One attempt is
 ``ATTEMPT_WAYPOINTS`` = 8 executed waypoints, so with p = 4 it spans
 ``chunks_per_attempt`` = 2 env steps: ``outcome`` reports ``attempt_over``
 only at the end of the second chunk (or at once on success), and
@@ -136,7 +136,7 @@ second chunk, whose last four waypoints repeat the final one.
 
 Calibration (``val`` and ``test`` splits, budget). The test draws light /
 medium / heavy with probabilities (0.10, 0.15, 0.75) and the budget is
-``default_budget`` = 3 attempts (DESIGN.md says 5; see below). A light cube
+``default_budget`` = 3 attempts (5 in the first design; see below). A light cube
 yields to every primitive, a medium one to two arms or a push (p = 0.3 per
 attempt), a heavy one only to a push (p = 0.1). A policy that samples the
 primitives 70 / 20 / 10 at every attempt, ignoring its failures (the paper's

@@ -26,7 +26,7 @@ failure into a full basket: the basket's centre, the cube lying on its stack abo
 height is left out on purpose: inside a basket it says how full the basket was, not where the cube
 went, and after min-max normalization over the demonstrations (whose cubes sit at one to four
 layers) it dominated the key-feature distance. With z = (x, y, z) and δ_z = 0.3, measured by
-``benchmarks/object_packing_diagnosis.py`` on the previous session's CCDP run: no demonstrated
+``benchmarks/studies/object_packing_diagnosis.py`` on the previous session's CCDP run: no demonstrated
 placement into basket b lay within δ_z of a failure into full basket b (the hole covered 0 % of the
 basket), and 25-68 % of the pairs of placements into the *same* basket were farther apart than δ_z,
 so the recovery synthesis kept them as "recoveries" and the recovery expert learned to go back into
@@ -64,3 +64,6 @@ from ccdp.tasks.object_packing.geometry import (ACTION_HIGH, ACTION_LOW, AREA_HI
                                                 predicted_rest)
 from ccdp.tasks.object_packing.scene import (GUARD_DEPTH, GUARD_STEP, MAX_SETTLE_STEPS, Placement,  # noqa: F401
                                              packing_layout)
+
+# the task argument's range (configure checks it too, when the env is built; recipe validation checks it first)
+ObjectPacking.task_options = {"objects": (int, 1, NUM_OBJECTS)}

@@ -57,7 +57,7 @@ DEMO_JITTER = 0.006  # m, bound of the uniform (x, y) jitter of the release poin
 # Path parameter of: the spot, above the basket, the release. Every waypoint lies over the drop point (one
 # rising straight carry from the spot to CARRY_Z over the basket, then seven lowering steps), so the basket
 # is the whole chunk's signal. Measured on a quick DP (share of 300 val chunks released over no basket,
-# benchmarks/object_packing_diagnosis.py): lift, six carry waypoints, lowering (0, 1/8, 7/8, 1) 0.55;
+# benchmarks/studies/object_packing_diagnosis.py): lift, six carry waypoints, lowering (0, 1/8, 7/8, 1) 0.55;
 # lift, one carry, six lowering 0.47 (this layout); this path 0.33.
 DEMO_PATH = (0.0, 1.0 / 8.0, 1.0)
 

@@ -31,7 +31,7 @@ PARKED_XY = np.array([-1.0, 1.5])  # unused cubes (fewer than 12 objects), out o
 # just inside a basket's mouth (centre 2 cm below the rim) to well above the rims (z). Why so tight: the
 # policy's actions are normalized by these bounds, and the learned policies that do not know the basket
 # (DP, CCDP's prior and state expert) resolve the three baskets better the farther apart they lie in that
-# normalized space. Measured on DP (benchmarks/object_packing_diagnosis.py, share of 300 val chunks
+# normalized space. Measured on DP (benchmarks/studies/object_packing_diagnosis.py, share of 300 val chunks
 # released over no basket): the first layout (baskets 0.23 m apart, bounds 0.9 x 1.3 x 0.43 m) 0.55;
 # the same with bounds 0.6 x 1.17 x 0.2 m 0.38. The baskets do not stand in one row: the key feature's
 # normalization (min-max over the demonstrations' final states) would then stretch the jitter across a row

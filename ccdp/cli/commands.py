@@ -1,0 +1,332 @@
+"""The ``ccdp`` commands' handlers: the command-line glue between the parsed flags and the library.
+
+Each ``cli_*`` checks every flag (numbers as strictly as recipe numbers, :mod:`ccdp.config.checks`) and
+every target on disk *before the first write*, then calls the library (``record_demos``/``save_demos``,
+``train_run``, ``evaluate``, ``compare_results``, ``run_recipe``, ``reproduce``), which knows nothing of
+argparse. Heavy modules are imported inside the handlers so that ``ccdp --help`` stays fast. The parser and
+``main`` are in :mod:`ccdp.cli.parser`.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from pathlib import Path
+
+from ccdp.util.devices import device_kwargs, resolve_device
+from ccdp.errors import CCDPError
+
+
+def _comma_list(value: str | None, flag: str) -> list[str] | None:
+    if value is None:
+        return None
+    items = [item.strip() for item in value.split(",")]
+    if not items or any(not item for item in items):
+        raise CCDPError(f"{flag}: must be a comma-separated list of names, got {value!r}")
+    return items
+
+
+# ------------------------------------------------------------------ commands
+def cli_recipe_check(args: argparse.Namespace) -> int:
+    from ccdp.config.load import load_recipe
+
+    recipe = load_recipe(args.recipe, overrides=args.set, quick=args.quick)
+    if args.resolved:  # the recipe a run of it saves as RUN/recipe.yaml
+        print(recipe.to_yaml(), end="")
+        return 0
+    horizon = recipe.horizon
+    shapes = recipe.condition_shapes()
+    print(f"recipe   {args.recipe}")
+    print(f"method   {recipe.method}")
+    print(f"task     {recipe.task}  (action chunk {recipe.action_shape[0]} x {recipe.action_shape[1]})")
+    print(f"horizon  history={horizon.history} predict={horizon.predict} execute={horizon.execute}")
+    print("experts")
+    width = max(len(expert) for expert in recipe.experts)
+    for expert, spec in recipe.experts.items():
+        conditions = ", ".join(f"{c}[{shapes[c][0]}]" for c in spec["conditions"])
+        kind = f"view of {spec['from']}" if recipe.is_view(expert) else spec["type"]
+        print(f"  {expert:<{width}}  {kind}  conditions=[{conditions}]")
+    print(f"graph    {recipe.formula()}")
+    spec = recipe.candidates
+    if spec is not None:
+        keep = {"first": "the first", "likely": f"the most likely under {spec.get('expert')}",
+                "farthest": "the farthest from the failures"}[spec["keep"]]
+        scenes = "every scene" if spec["when"] == "always" else "a scene with a recorded failure"
+        dropped = f", those within δ_z of a failure ({recipe.failures['feature']}) dropped" if spec["reject"] else ""
+        print(f"chunks   {spec['count']} candidates for {scenes}{dropped}; {keep} kept")
+    print("ok")
+    return 0
+
+
+def cli_tasks(args: argparse.Namespace) -> int:
+    from ccdp.experts import registered_experts
+    from ccdp.tasks import registered_tasks, task_info
+
+    print("tasks")
+    names = registered_tasks()
+    width = max((len(task) for task in names), default=0)
+    for task in names:
+        info = task_info(task)
+        features = ", ".join(f"{feature}[{dim}]" for feature, dim in info.key_features.items())
+        print(f"  {task:<{width}}  action dim {info.action_dim}  budget {info.default_budget}  "
+              f"key features: {features}")
+    print("expert types")
+    for kind in registered_experts():
+        print(f"  {kind}")
+    return 0
+
+
+# ------------------------------------------------------------------- targets on disk
+def _is_run(path: Path) -> bool:
+    return (path / "recipe.yaml").is_file() and ((path / "experts").is_dir() or (path / "TRAINED").exists())
+
+
+def _check_not_run_own(path: Path, flag: str) -> None:
+    """Refuse ``path`` if it is one of a run's own files (or under one): RUN/results.json or a new file is fine."""
+    from ccdp.runs.directory import RUN_OWN
+
+    resolved = path.resolve()
+    for parent in resolved.parents:
+        if _is_run(parent):
+            entry = resolved.relative_to(parent).parts[0]
+            if entry in RUN_OWN:
+                raise CCDPError(f"{flag} {path}: is the run {parent}'s own {entry!r}; write elsewhere "
+                                "(its results.json or a new file)")
+            return
+
+
+def _check_target(path: Path, flag: str, overwrite: bool, *, what: str, allow: Sequence[str] = ()) -> bool:
+    """Refuse writing to ``path`` before anything is written: a run's own file, or an existing target without
+    ``--overwrite``. Returns whether ``path`` holds something (a non-empty folder or a file). ``allow``: entries
+    a folder may hold and still count as empty (a run folder holding only ``demos/``)."""
+    _check_not_run_own(path, flag)
+    if not path.exists():
+        return False
+    if path.is_dir():
+        entries = [p.name for p in path.iterdir()]
+        if not entries or set(entries) <= set(allow):
+            return False
+    if not overwrite:
+        raise CCDPError(f"{flag} {path}: already holds {what}; pass --overwrite to replace it (or choose another {flag})")
+    return True
+
+
+def _int(value, flag: str, minimum: int | None = None, maximum: int | None = None) -> int | None:
+    from ccdp.config.checks import cli_int
+
+    return None if value is None else cli_int(value, flag, minimum, maximum)
+
+
+def _seed(value, flag: str = "--seed") -> int | None:
+    """A seed flag, bounded as a recipe's seed is (0 <= s < 2**63)."""
+    from ccdp.config.checks import SEED_LIMIT
+
+    return _int(value, flag, 0, SEED_LIMIT - 1)
+
+
+# ------------------------------------------------------------------ commands (glue over the library)
+def cli_demos(args: argparse.Namespace) -> int:
+    from ccdp.demos.dataset import record_demos, save_demos
+
+    if (args.task is None) == (args.recipe is None):
+        raise CCDPError("demos: give a TASK or --recipe RECIPE (one of the two)")
+    episodes, seed = _int(args.episodes, "--episodes", 1), _seed(args.seed)
+    if args.task is None:
+        from ccdp.config.load import load_recipe
+
+        recipe = load_recipe(args.recipe, overrides=args.set, quick=args.quick)
+        task, horizon = recipe.task, recipe.horizon.as_dict()
+        episodes = int(recipe.demos["episodes"]) if episodes is None else episodes
+        seed = recipe.seed if seed is None else seed
+    else:
+        from ccdp.tasks import registered_tasks
+
+        if args.set or args.quick:
+            raise CCDPError("--set/--quick: only with --recipe")
+        if args.task not in registered_tasks():
+            raise CCDPError(f"unknown task '{args.task}' (registered: {', '.join(registered_tasks())})")
+        if episodes is None:
+            raise CCDPError("--episodes: is required with TASK")
+        task, horizon, seed = args.task, {}, 0 if seed is None else seed
+    out = Path(args.out)
+    if out.resolve().is_dir() and _is_run(out.resolve()):
+        raise CCDPError(f"--out {out}: is a trained run, not a dataset folder")
+    _check_target(out, "--out", args.overwrite, what="a dataset")
+    data, meta = record_demos(task, episodes, seed, **horizon)
+    save_demos(data, meta, out)
+    print(f"{meta['episodes']} demonstrations of {task} ({meta['rows']} decisions) -> {out}")
+    return 0
+
+
+def _recipe_demos(recipe, progress: bool = True):
+    from ccdp.demos.dataset import record_requested
+
+    return record_requested(recipe.plan.demos, progress=progress)
+
+
+def cli_train(args: argparse.Namespace) -> int:
+    from ccdp.train import distributed
+
+    if args.resume and args.overwrite:
+        raise CCDPError("--resume and --overwrite: give one of the two")
+    device = distributed.setup(resolve_device(args.device))  # under torchrun: join the process group (DDP)
+    try:
+        return _train(args, device)
+    finally:
+        distributed.shutdown()
+
+
+def _train(args: argparse.Namespace, device) -> int:
+    from ccdp.train import distributed
+    from ccdp.demos.dataset import load_demos, save_demos
+    from ccdp.config.load import load_recipe
+    from ccdp.runs.loading import build_networks
+    from ccdp.runs.directory import replace_whole
+    from ccdp.train.loop import train_run
+    from ccdp.train.plan import plan_training
+    from ccdp.train.log import make_logger
+
+    main_rank = distributed.is_main()  # only rank 0 writes (and talks)
+    recipe = load_recipe(args.recipe, overrides=args.set, quick=args.quick)
+    make_logger(args.logger, Path(args.out), check_only=True)
+    run = Path(args.out)
+    own_demos = args.demos is None
+    holds = _check_target(run, "--out", args.overwrite or args.resume, what="a run (pass --resume to continue it)",
+                          allow=("demos",))
+    recorded = own_demos and not (run / "demos").exists()
+    if recorded:  # RUN/demos, recorded from the recipe (as `ccdp run` does); written with the run
+        demos, meta = _recipe_demos(recipe, progress=main_rank)
+    else:
+        demos, meta = load_demos(run / "demos" if own_demos else Path(args.demos), horizon=recipe.horizon.as_dict(),
+                                 task=recipe.task)
+    prepared = None
+    if args.resume:  # refuses before any write; the training then follows this plan
+        prepared = plan_training(recipe, run, demos, resume=True, experts=build_networks(recipe))
+    distributed.barrier()  # every process has checked RUN before rank 0 writes it
+
+    def build(target: Path) -> None:
+        if own_demos and (recorded or target != run) and main_rank:
+            save_demos(demos, meta, target / "demos")
+        train_run(recipe, target, demos, resume=args.resume, demos_meta=meta, logger=args.logger,
+                  prepared=prepared if target == run else None, **device_kwargs(device))
+
+    if holds and args.overwrite and main_rank:
+        replace_whole(run, build)
+    else:
+        build(run)
+    if main_rank:
+        print(f"trained {len(recipe.networks())} network(s) -> {run}")
+    return 0
+
+
+def cli_eval(args: argparse.Namespace) -> int:
+    from ccdp.evaluate.rollout import evaluate
+    from ccdp.evaluate.metrics import summary_line
+    from ccdp.evaluate.settings import check_sampling_overrides, with_sampling_overrides
+    from ccdp.runs.loading import load_run
+    from ccdp.util.files import write_json
+
+    overrides = list(args.set)
+    check_sampling_overrides(overrides)  # a training key is refused before anything is loaded
+    episodes, seed = _int(args.episodes, "--episodes", 1), _seed(args.seed)
+    batch_size = _int(args.batch_size, "--batch-size", 1)
+    workers, device = _int(args.workers, "--workers", 1), resolve_device(args.device)
+    if args.split not in ("test", "val"):
+        raise CCDPError(f"--split: must be test or val, got {args.split!r}")
+    out = Path(args.out)
+    if out.is_dir():
+        raise CCDPError(f"--out {out}: is a folder; give a FILE.json")
+    _check_target(out, "--out", args.overwrite, what="a file")
+    video = Path(args.video) if args.video else None
+    if video is not None:
+        if video.suffix.lower() != ".mp4":
+            raise CCDPError(f"--video {video}: must name a FILE.mp4")
+        _check_target(video, "--video", args.overwrite, what="a file")
+    run = with_sampling_overrides(load_run(args.run), overrides)
+    episodes = int(run.recipe.eval["episodes"]) if episodes is None else episodes
+    result = evaluate(run, episodes, seed, batch_size=batch_size, split=args.split, device=device, workers=workers)
+    if overrides:
+        result["overrides"] = overrides
+    write_json(result, out)
+    print(summary_line(result) + (f"  --set {' '.join(overrides)}" if overrides else ""))
+    print(f"-> {out}")
+    if video is not None:
+        from ccdp.evaluate.video import record_episode
+
+        print(f"-> {record_episode(run, video, split=args.split, seed=seed, overwrite=args.overwrite)}")
+    return 0
+
+
+def cli_compare(args: argparse.Namespace) -> int:
+    from ccdp.evaluate.compare import compare_results, format_comparison
+
+    print(format_comparison(compare_results(args.a.split(","), args.b.split(","))))
+    return 0
+
+
+def cli_run(args: argparse.Namespace) -> int:
+    from ccdp.train import distributed
+    from ccdp.cli.pipeline import run_recipe
+    from ccdp.evaluate.metrics import summary_line
+    from ccdp.config.load import load_recipe
+
+    if distributed.launched():
+        raise CCDPError("ccdp run: not under torchrun; train with `torchrun ... -m ccdp train`, then `ccdp eval`")
+    seed = _seed(args.seed)
+    workers, device = _int(args.workers, "--workers", 1), resolve_device(args.device)
+    overrides = list(args.set) + ([f"seed={seed}"] if seed is not None else [])
+    recipe = load_recipe(args.recipe, overrides=overrides, quick=args.quick)
+    out = Path(args.out)
+    _check_target(out, "--out", args.overwrite, what="a run")
+    result = run_recipe(recipe, out, overwrite=args.overwrite, device=device, workers=workers)
+    print(summary_line(result))
+    print(f"-> {out / 'results.json'}")
+    return 0
+
+
+def cli_plot_train(args: argparse.Namespace) -> int:
+    from ccdp.train.plot import plot_training
+
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        _check_not_run_own(out, "--out")
+    print(f"-> {plot_training(args.run, out)}")
+    return 0
+
+
+def cli_render(args: argparse.Namespace) -> int:
+    from ccdp.tasks.render import cli_render as render
+
+    args.seed = _seed(args.seed)
+    _check_not_run_own(Path(args.out), "--out")
+    return render(args)
+
+
+def cli_reproduce(args: argparse.Namespace) -> int:
+    from ccdp.config.checks import SEED_LIMIT, cli_int_list
+    from ccdp.reproduce.scheduler import default_jobs
+    from ccdp.reproduce.driver import reproduce
+
+    if args.report_only:
+        from ccdp.reproduce.report import load_results, write_report
+
+        results = load_results(args.out)
+        if not results:
+            raise CCDPError(f"--out {args.out}: holds no results (no {args.out}/<task>/<method>/seed<k>/results.json)")
+        write_report(results, args.out)
+        print(f"-> {Path(args.out) / 'results.md'}")
+        return 0
+    seed = _seed(args.seed)
+    options = {"device": resolve_device(args.device), "workers": _int(args.workers, "--workers", 1),
+               "videos": args.videos,
+               "jobs": default_jobs() if args.jobs == "auto" else _int(args.jobs, "--jobs", 1)}
+    if args.train_seeds is not None:
+        options["train_seeds"] = cli_int_list(args.train_seeds, "--train-seeds", minimum=0, maximum=SEED_LIMIT - 1)
+    tasks, methods = _comma_list(args.tasks, "--tasks"), _comma_list(args.methods, "--methods")
+    _check_not_run_own(Path(args.out), "--out")
+    reproduce(args.out, tasks=tasks, methods=methods, quick=args.quick, seed=seed, recipes=args.recipes,
+              overwrite=args.overwrite, **options)
+    print(f"-> {Path(args.out) / 'results.md'}")
+    return 0
+
+

@@ -1,0 +1,57 @@
+"""Files written atomically (a temporary sibling renamed over the target) and checkpoints loaded safely
+(``weights_only=True``)."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+
+from ccdp.errors import CheckpointError
+
+CHECKPOINT_FORMAT = 1  # the layout of a ccdp checkpoint file; safe_load refuses another
+
+
+def atomic_write(path: str | Path, write) -> Path:
+    """``write(tmp_path)`` into a temporary file beside ``path``, then rename: never a half-written file.
+
+    The file gets mode 0644 (mkstemp's 0600 is for temporaries, not for results others read)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def write_json(obj: dict, path: str | Path) -> Path:
+    """JSON, written atomically (:func:`atomic_write`)."""
+    return atomic_write(path, lambda tmp: tmp.write_text(json.dumps(obj, indent=2) + "\n"))
+
+
+def atomic_save(obj, path: Path) -> None:
+    """torch.save, written atomically (:func:`atomic_write`)."""
+    atomic_write(path, lambda tmp: torch.save(obj, tmp))
+
+
+def safe_load(path: Path) -> dict:
+    """torch.load(weights_only=True) with a clear error for a missing or corrupt file."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: missing checkpoint")
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # noqa: BLE001  (any unpickling failure is a corrupt file)
+        raise CheckpointError(f"{path}: corrupt checkpoint ({type(err).__name__})") from None
+    if not isinstance(obj, dict) or obj.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path}: not a ccdp checkpoint (format {CHECKPOINT_FORMAT})")
+    return obj

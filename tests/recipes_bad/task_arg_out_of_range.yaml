@@ -1,0 +1,6 @@
+# expect: task_args.objects
+task: object_packing
+task_args: {objects: 13}
+experts:
+  policy: {type: mlp, conditions: [observation]}
+graph: policy
