@@ -97,10 +97,10 @@ def test_a_file_that_is_not_a_results_json_exits_2_naming_it(two_methods, tmp_pa
     broken = tmp_path / "broken.json"
     broken.write_text('{"task": ')
     status, _, err = compare(capsys, broken, two_methods["dp"])
-    assert status == 2 and len(err) == 1 and err[0].startswith(f"error: {broken}: cannot read a results JSON (")
+    assert status == 2 and len(err) == 1 and err[0].startswith(f"error: {broken}: damaged JSON (")
     missing = tmp_path / "absent.json"
     status, _, err = compare(capsys, two_methods["dp"], missing)
-    assert status == 2 and len(err) == 1 and err[0].startswith(f"error: {missing}: cannot read a results JSON (")
+    assert status == 2 and len(err) == 1 and err[0].startswith(f"error: {missing}: cannot read it (")
     odd = json.loads(two_methods["dp"].read_text()) | {"attempts": "many"}
     (tmp_path / "odd.json").write_text(json.dumps(odd))
     status, _, err = compare(capsys, two_methods["dp"], tmp_path / "odd.json")

@@ -18,17 +18,15 @@ is paired with the i-th of B, which must hold the same scenarios (evaluated with
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from collections.abc import Mapping, Sequence
 
 from ccdp.errors import CCDPError
 from ccdp.evaluate.metrics import wilson_interval
+from ccdp.evaluate.results import read_results
 
 Z = 1.959964
-#: what a results JSON of ``ccdp eval`` / ``ccdp run`` must hold to be compared
-RESULT_KEYS = ("task", "method", "split", "scenarios", "attempts", "successes")
 PAIRED = ("attempts", "successes")
 
 
@@ -38,30 +36,6 @@ def mean_and_half_width(values: Sequence[float]) -> tuple[float, float]:
     mean = sum(values) / n
     var = sum((v - mean) ** 2 for v in values) / max(n - 1, 1)
     return mean, Z * math.sqrt(var / n)
-
-
-def read_results(path: str | os.PathLike) -> dict:
-    """A results JSON, checked to hold what a comparison reads; a :class:`CCDPError` naming the file otherwise."""
-    try:
-        with open(path, encoding="utf-8") as f:
-            result = json.load(f)
-    except (OSError, ValueError) as err:
-        raise CCDPError(f"{path}: cannot read a results JSON ({err})") from None
-    if not isinstance(result, dict):
-        raise CCDPError(f"{path}: not a results JSON of ccdp eval or ccdp run (not a mapping)")
-    missing = [k for k in RESULT_KEYS if k not in result]
-    if missing:
-        raise CCDPError(f"{path}: {missing[0]}: missing (not a results JSON of ccdp eval or ccdp run)")
-    for key in PAIRED:
-        values = result[key]
-        if (not isinstance(values, list) or not values
-                or not all(isinstance(v, (int, float)) and not isinstance(v, str) for v in values)):
-            raise CCDPError(f"{path}: {key}: not a non-empty list of numbers (not a results JSON of ccdp eval or "
-                            "ccdp run)")
-    if len(result["attempts"]) != len(result["successes"]):
-        raise CCDPError(f"{path}: successes: {len(result['successes'])} episodes, attempts has "
-                        f"{len(result['attempts'])}")
-    return result
 
 
 def compare_results(a: Sequence[str | os.PathLike], b: Sequence[str | os.PathLike]) -> dict:

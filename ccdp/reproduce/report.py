@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import statistics
 from pathlib import Path
 
@@ -66,11 +65,19 @@ def sort_results(results: list[dict]) -> list[dict]:
 
 
 def load_results(out: str | Path) -> list[dict]:
-    """Every run's results JSON under ``OUT/<task>/<method>/seed<k>/``, with its ``train_seed``."""
+    """Every run's results JSON under ``OUT/<task>/<method>/seed<k>/``, with its ``train_seed``; a damaged one is
+    refused, naming the file (:func:`ccdp.evaluate.results.read_results`)."""
+    from ccdp.evaluate.results import ResultsError, read_results
+
     results = []
-    for path in Path(out).glob("*/*/seed*/results.json"):
-        result = json.loads(path.read_text())
-        result["train_seed"] = int(path.parent.name[len("seed"):])
+    for path in sorted(Path(out).glob("*/*/seed*/results.json")):
+        seed = path.parent.name[len("seed"):]
+        if not seed.isdigit():
+            continue  # not a run folder of a reproduction
+        result = read_results(path)
+        if result["task"] != path.parents[2].name:
+            raise ResultsError(f"{path}: task: {result['task']!r}, but the file lies under {path.parents[2].name}/")
+        result["train_seed"] = int(seed)
         results.append(result)
     return sort_results(results)
 
@@ -165,6 +172,10 @@ def results_markdown(results: list[dict]) -> str:
               f"seed(s), {'/'.join(map(str, per_run))} {split}-split episodes per run; the 95 % CI is the "
               "Wilson interval of all the row's episodes pooled. Paper: Fig. 5 of the CCDP paper."]
     return "\n".join(lines) + "\n"
+
+
+#: the files write_report writes into OUT
+REPORT_OUTPUTS = ("results.csv", "results.md", "success_rate.png", "implicit_objective.png", "success_by_attempt.png")
 
 
 def write_report(results: list[dict], out: str | Path, *, echo: bool = True) -> None:
