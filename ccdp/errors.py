@@ -44,3 +44,11 @@ class DataError(CCDPError):
 
 class CheckpointError(CCDPError):
     """A missing or corrupt checkpoint / run directory."""
+
+
+class OutputError(CCDPError):
+    """An output place that cannot be written, is of the wrong kind, or holds something ccdp did not write."""
+
+
+class PolicyInputError(CCDPError):
+    """An observation or an outcome that a policy cannot act on (wrong type, batch size, non-finite values)."""

@@ -86,7 +86,7 @@ def test_eval_never_writes_over_a_runs_own_files(trained, capsys):
 def test_demos_never_write_into_a_runs_own_files(trained, capsys):
     before = snapshot(trained)
     refused(capsys, ["demos", "reach2d", "--episodes", "2", "--out", str(trained / "demos"), "--overwrite"], "demos")
-    refused(capsys, ["demos", "reach2d", "--episodes", "2", "--out", str(trained), "--overwrite"], "a trained run")
+    refused(capsys, ["demos", "reach2d", "--episodes", "2", "--out", str(trained), "--overwrite"], "is a run; ccdp writes a dataset only into")
     assert snapshot(trained) == before
 
 

@@ -261,3 +261,20 @@ def test_the_largest_training_is_submitted_first_counting_a_set_experts_encoder(
     before = training_work(ccdp)
     ccdp.recipe.experts["recovery"]["data"]["set_size"] = 12
     assert training_work(ccdp) < before
+
+
+def test_an_interrupted_overwrite_leaves_the_finished_runs_as_they_were(reference, recipes, tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    shutil.copytree(reference[0], out)
+    before = {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("ccdp.train.loop.train_run", interrupted)
+    assert main(["reproduce", "--tasks", "reach2d", "--methods", "dp", "--recipes", str(recipes), "--out", str(out),
+                 "--overwrite", "--jobs", "1"]) == 130
+    after = {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    before.pop("timings.json"), after.pop("timings.json")  # the demonstrations recorded again: their stage time
+    assert after == before  # the old run and its results.json / TRAINED are whole; no temporary is left
+    assert not list(out.rglob(".*new-*"))

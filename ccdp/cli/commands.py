@@ -10,11 +10,13 @@ argparse. Heavy modules are imported inside the handlers so that ``ccdp --help``
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+import contextlib
 from pathlib import Path
 
-from ccdp.util.devices import device_kwargs, resolve_device
+from ccdp.cli.targets import check_distinct, check_file, check_folder
 from ccdp.errors import CCDPError
+from ccdp.util.devices import device_kwargs, resolve_device
+from ccdp.util.locks import exclusive
 
 
 def _comma_list(value: str | None, flag: str) -> list[str] | None:
@@ -23,6 +25,9 @@ def _comma_list(value: str | None, flag: str) -> list[str] | None:
     items = [item.strip() for item in value.split(",")]
     if not items or any(not item for item in items):
         raise CCDPError(f"{flag}: must be a comma-separated list of names, got {value!r}")
+    repeated = sorted({item for item in items if items.count(item) > 1})
+    if repeated:
+        raise CCDPError(f"{flag}: {repeated[0]!r} is given twice (each run would count twice); name each once")
     return items
 
 
@@ -76,39 +81,10 @@ def cli_tasks(args: argparse.Namespace) -> int:
     return 0
 
 
-# ------------------------------------------------------------------- targets on disk
-def _is_run(path: Path) -> bool:
-    return (path / "recipe.yaml").is_file() and ((path / "experts").is_dir() or (path / "TRAINED").exists())
-
-
-def _check_not_run_own(path: Path, flag: str) -> None:
-    """Refuse ``path`` if it is one of a run's own files (or under one): RUN/results.json or a new file is fine."""
-    from ccdp.runs.directory import RUN_OWN
-
-    resolved = path.resolve()
-    for parent in resolved.parents:
-        if _is_run(parent):
-            entry = resolved.relative_to(parent).parts[0]
-            if entry in RUN_OWN:
-                raise CCDPError(f"{flag} {path}: is the run {parent}'s own {entry!r}; write elsewhere "
-                                "(its results.json or a new file)")
-            return
-
-
-def _check_target(path: Path, flag: str, overwrite: bool, *, what: str, allow: Sequence[str] = ()) -> bool:
-    """Refuse writing to ``path`` before anything is written: a run's own file, or an existing target without
-    ``--overwrite``. Returns whether ``path`` holds something (a non-empty folder or a file). ``allow``: entries
-    a folder may hold and still count as empty (a run folder holding only ``demos/``)."""
-    _check_not_run_own(path, flag)
-    if not path.exists():
-        return False
-    if path.is_dir():
-        entries = [p.name for p in path.iterdir()]
-        if not entries or set(entries) <= set(allow):
-            return False
-    if not overwrite:
-        raise CCDPError(f"{flag} {path}: already holds {what}; pass --overwrite to replace it (or choose another {flag})")
-    return True
+# ------------------------------------------------------------------- targets on disk (ccdp.cli.targets)
+def _inputs(paths: dict) -> dict[str, Path]:
+    """A command's inputs by what they are (``the recipe``, ``--demos``), for the checks of its outputs."""
+    return {name: Path(path) for name, path in paths.items() if path}
 
 
 def _int(value, flag: str, minimum: int | None = None, maximum: int | None = None) -> int | None:
@@ -149,11 +125,12 @@ def cli_demos(args: argparse.Namespace) -> int:
             raise CCDPError("--episodes: is required with TASK")
         task, horizon, seed = args.task, {}, 0 if seed is None else seed
     out = Path(args.out)
-    if out.resolve().is_dir() and _is_run(out.resolve()):
-        raise CCDPError(f"--out {out}: is a trained run, not a dataset folder")
-    _check_target(out, "--out", args.overwrite, what="a dataset")
-    data, meta = record_demos(task, episodes, seed, **horizon)
-    save_demos(data, meta, out)
+    check = dict(flag="--out", kind="dataset", overwrite=args.overwrite, inputs=_inputs({"the recipe": args.recipe}))
+    check_folder(out, **check)
+    with exclusive(out):
+        check_folder(out, **check)  # again, now that no other command writes it
+        data, meta = record_demos(task, episodes, seed, **horizon)
+        save_demos(data, meta, out.resolve())
     print(f"{meta['episodes']} demonstrations of {task} ({meta['rows']} decisions) -> {out}")
     return 0
 
@@ -178,21 +155,33 @@ def cli_train(args: argparse.Namespace) -> int:
 
 def _train(args: argparse.Namespace, device) -> int:
     from ccdp.train import distributed
-    from ccdp.demos.dataset import load_demos, save_demos
     from ccdp.config.load import load_recipe
-    from ccdp.runs.loading import build_networks
-    from ccdp.runs.directory import replace_whole
-    from ccdp.train.loop import train_run
-    from ccdp.train.plan import plan_training
+    from ccdp.runs.directory import check_resume
     from ccdp.train.log import make_logger
 
     main_rank = distributed.is_main()  # only rank 0 writes (and talks)
     recipe = load_recipe(args.recipe, overrides=args.set, quick=args.quick)
     make_logger(args.logger, Path(args.out), check_only=True)
-    run = Path(args.out)
     own_demos = args.demos is None
-    holds = _check_target(run, "--out", args.overwrite or args.resume, what="a run (pass --resume to continue it)",
-                          allow=("demos",))
+    check = dict(flag="--out", kind="run", overwrite=args.overwrite, resume=args.resume, allow=("demos",),
+                 inputs=_inputs({"the recipe": args.recipe, "--demos": args.demos}), hint=", or --resume to continue it")
+    check_folder(args.out, **check)
+    run = Path(args.out).resolve()
+    with exclusive(run) if main_rank else contextlib.nullcontext():
+        holds = check_folder(args.out, **check)  # again, now that no other command writes it
+        if args.resume:
+            check_resume(run, recipe, own_demos=own_demos)
+        return _train_locked(args, device, recipe, run, holds, own_demos, main_rank)
+
+
+def _train_locked(args, device, recipe, run: Path, holds: bool, own_demos: bool, main_rank: bool) -> int:
+    from ccdp.train import distributed
+    from ccdp.demos.dataset import load_demos, save_demos
+    from ccdp.runs.loading import build_networks
+    from ccdp.runs.directory import replace_whole
+    from ccdp.train.loop import train_run
+    from ccdp.train.plan import plan_training
+
     recorded = own_demos and not (run / "demos").exists()
     if recorded:  # RUN/demos, recorded from the recipe (as `ccdp run` does); written with the run
         demos, meta = _recipe_demos(recipe, progress=main_rank)
@@ -208,14 +197,18 @@ def _train(args: argparse.Namespace, device) -> int:
         if own_demos and (recorded or target != run) and main_rank:
             save_demos(demos, meta, target / "demos")
         train_run(recipe, target, demos, resume=args.resume, demos_meta=meta, logger=args.logger,
-                  prepared=prepared if target == run else None, **device_kwargs(device))
+                  prepared=prepared if target == run else None, resumable=target == run, **device_kwargs(device))
 
     if holds and args.overwrite and main_rank:
-        replace_whole(run, build)
+        try:
+            replace_whole(run, build)
+        except KeyboardInterrupt:
+            print(f"interrupted: {args.out} is as it was (the new run, built beside it, was removed)", flush=True)
+            raise
     else:
         build(run)
     if main_rank:
-        print(f"trained {len(recipe.networks())} network(s) -> {run}")
+        print(f"trained {len(recipe.networks())} network(s) -> {args.out}")
     return 0
 
 
@@ -234,14 +227,11 @@ def cli_eval(args: argparse.Namespace) -> int:
     if args.split not in ("test", "val"):
         raise CCDPError(f"--split: must be test or val, got {args.split!r}")
     out = Path(args.out)
-    if out.is_dir():
-        raise CCDPError(f"--out {out}: is a folder; give a FILE.json")
-    _check_target(out, "--out", args.overwrite, what="a file")
+    check_file(out, "--out", (".json",), overwrite=args.overwrite)
     video = Path(args.video) if args.video else None
     if video is not None:
-        if video.suffix.lower() != ".mp4":
-            raise CCDPError(f"--video {video}: must name a FILE.mp4")
-        _check_target(video, "--video", args.overwrite, what="a file")
+        check_file(video, "--video", (".mp4",), overwrite=args.overwrite)
+    check_distinct({"--out": out, "--video": video})
     run = with_sampling_overrides(load_run(args.run), overrides)
     episodes = int(run.recipe.eval["episodes"]) if episodes is None else episodes
     result = evaluate(run, episodes, seed, batch_size=batch_size, split=args.split, device=device, workers=workers)
@@ -277,8 +267,17 @@ def cli_run(args: argparse.Namespace) -> int:
     overrides = list(args.set) + ([f"seed={seed}"] if seed is not None else [])
     recipe = load_recipe(args.recipe, overrides=overrides, quick=args.quick)
     out = Path(args.out)
-    _check_target(out, "--out", args.overwrite, what="a run")
-    result = run_recipe(recipe, out, overwrite=args.overwrite, device=device, workers=workers)
+    check = dict(flag="--out", kind="run", overwrite=args.overwrite, inputs=_inputs({"the recipe": args.recipe}))
+    check_folder(out, **check)
+    with exclusive(out):
+        holds = check_folder(out, **check)  # again, now that no other command writes it
+        try:
+            result = run_recipe(recipe, out.resolve(), overwrite=args.overwrite and holds, device=device,
+                                workers=workers)
+        except KeyboardInterrupt:
+            if args.overwrite and holds:
+                print(f"interrupted: {out} is as it was (the new run, built beside it, was removed)", flush=True)
+            raise
     print(summary_line(result))
     print(f"-> {out / 'results.json'}")
     return 0
@@ -287,10 +286,11 @@ def cli_run(args: argparse.Namespace) -> int:
 def cli_plot_train(args: argparse.Namespace) -> int:
     from ccdp.train.plot import plot_training
 
-    out = Path(args.out) if args.out else None
-    if out is not None:
-        _check_not_run_own(out, "--out")
-    print(f"-> {plot_training(args.run, out)}")
+    from ccdp.train.plot import FORMATS
+
+    if args.out is not None:
+        check_file(args.out, "--out", FORMATS, overwrite=args.overwrite)
+    print(f"-> {plot_training(args.run, args.out)}")
     return 0
 
 
@@ -298,7 +298,7 @@ def cli_render(args: argparse.Namespace) -> int:
     from ccdp.tasks.render import cli_render as render
 
     args.seed = _seed(args.seed)
-    _check_not_run_own(Path(args.out), "--out")
+    check_file(args.out, "--out", (".png",), overwrite=args.overwrite)
     return render(args)
 
 
@@ -308,8 +308,10 @@ def cli_reproduce(args: argparse.Namespace) -> int:
     from ccdp.reproduce.driver import reproduce
 
     if args.report_only:
-        from ccdp.reproduce.report import load_results, write_report
+        from ccdp.reproduce.report import REPORT_OUTPUTS, load_results, write_report
 
+        for name in REPORT_OUTPUTS:  # redrawn: replaced without --overwrite
+            check_file(Path(args.out) / name, "--out", (Path(name).suffix,), overwrite=True)
         results = load_results(args.out)
         if not results:
             raise CCDPError(f"--out {args.out}: holds no results (no {args.out}/<task>/<method>/seed<k>/results.json)")
@@ -323,9 +325,13 @@ def cli_reproduce(args: argparse.Namespace) -> int:
     if args.train_seeds is not None:
         options["train_seeds"] = cli_int_list(args.train_seeds, "--train-seeds", minimum=0, maximum=SEED_LIMIT - 1)
     tasks, methods = _comma_list(args.tasks, "--tasks"), _comma_list(args.methods, "--methods")
-    _check_not_run_own(Path(args.out), "--out")
-    reproduce(args.out, tasks=tasks, methods=methods, quick=args.quick, seed=seed, recipes=args.recipes,
-              overwrite=args.overwrite, **options)
+    check = dict(flag="--out", kind="reproduction", overwrite=args.overwrite, resume=True,
+                 inputs=_inputs({"--recipes": args.recipes}))
+    check_folder(args.out, **check)
+    with exclusive(args.out):
+        check_folder(args.out, **check)  # again, now that no other command writes it
+        reproduce(args.out, tasks=tasks, methods=methods, quick=args.quick, seed=seed, recipes=args.recipes,
+                  overwrite=args.overwrite, **options)
     print(f"-> {Path(args.out) / 'results.md'}")
     return 0
 

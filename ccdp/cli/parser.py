@@ -200,6 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("task", metavar="TASK", help="a registered task (see 'ccdp tasks')")
     render.add_argument("--out", required=True, metavar="FILE.png", help="output picture")
     render.add_argument("--seed", default="0", metavar="S", help="scenario seed (default 0)")
+    render.add_argument("--overwrite", action="store_true", help="replace an existing FILE.png")
     render.add_argument("--after-demo", action="store_true",
                         help="render after the scripted demonstrator executed one chunk")
     render.set_defaults(handler=cli_render)
@@ -208,7 +209,9 @@ def build_parser() -> argparse.ArgumentParser:
                                      description="Draw RUN/train_log.csv: train and validation loss per expert and "
                                                  "phase, and the validation loss per noise-level bucket.")
     plot_train.add_argument("run", metavar="RUN", help="run folder written by 'ccdp train'")
-    plot_train.add_argument("--out", metavar="FILE.png", help="picture (default RUN/train_curves.png)")
+    plot_train.add_argument("--out", metavar="FILE.png",
+                            help="picture: .png, .pdf or .svg (default RUN/train_curves.png, redrawn in place)")
+    plot_train.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     plot_train.set_defaults(handler=cli_plot_train)
     return parser
 

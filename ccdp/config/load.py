@@ -253,6 +253,8 @@ def _apply_override(cfg: DictConfig, item: str) -> None:
     key, sep, value = item.partition("=")
     if not sep or not key or any(part == "" for part in key.replace("[", ".[").split(".")):
         raise RecipeError("expected key.path=value", key=f"--set {item}")
+    if not value.strip():
+        raise RecipeError(f"no value after '='; give one (or {key}=null to remove the key)", key=f"--set {item}")
     try:
         parsed = OmegaConf.from_dotlist([f"value={value}"])["value"]
         OmegaConf.update(cfg, key, parsed, merge=True)

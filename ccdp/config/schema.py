@@ -7,9 +7,7 @@ import dataclasses
 import functools
 import os
 import re
-import tempfile
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 from omegaconf import OmegaConf
@@ -253,16 +251,11 @@ class Recipe:
         return OmegaConf.to_yaml(OmegaConf.create(self.cfg))
 
     def save(self, path: str | os.PathLike) -> None:
-        """Write the resolved recipe atomically (a temporary file in the same folder, then a rename)."""
-        path = Path(path)
-        handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(handle, "w", encoding="utf-8") as f:
-                f.write(self.to_yaml())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        """Write the resolved recipe atomically, mode 0644, as every ccdp file (:func:`ccdp.util.files.atomic_write`)."""
+        from ccdp.util.files import atomic_write
+
+        text = self.to_yaml()
+        atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
 def data_sources(spec: dict) -> list[dict]:

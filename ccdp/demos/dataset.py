@@ -122,6 +122,13 @@ def _stack_records(records: list[dict]) -> dict[str, list]:
     return {k: [r[k] for r in records] for k in records[0]}
 
 
+def is_dataset(path: str | Path) -> bool:
+    """Whether ``path`` is a dataset folder ccdp wrote (``meta.json`` and ``data/``, nothing else visible)."""
+    path = Path(path)
+    return (path.is_dir() and (path / META).is_file()
+            and {p.name for p in path.iterdir() if not p.name.startswith(".")} <= {META, "data"})
+
+
 def save_demos(data: TensorDict, meta: dict, out: str | Path) -> Path:
     """Write the dataset to ``out`` atomically (a temporary directory, then a rename)."""
     out = Path(out)

@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from ccdp.errors import CCDPError
+from ccdp.util.files import writing
 
 import mujoco  # noqa: E402  (ccdp/__init__.py sets MUJOCO_GL=egl before any mujoco import)
 
@@ -170,7 +171,6 @@ def roll_out_frames(run_or_path, sink: Callable[[np.ndarray], None], *, split: s
     from ccdp import keys
     from ccdp.evaluate.rollout import make_eval_env, policy_seed
     from ccdp.policy.assembly import build_policy
-    from ccdp.tasks import task_info
     from ccdp.tasks.base import SPLITS
 
     if split not in SPLITS or split == "demo":
@@ -179,7 +179,6 @@ def roll_out_frames(run_or_path, sink: Callable[[np.ndarray], None], *, split: s
         raise CCDPError(f"--episode: must be >= 0, got {episode}")
     run = _load(run_or_path)
     recipe = run.recipe
-    info = task_info(recipe.task)
     max_steps = recipe.plan.evaluation.max_steps
     env = make_eval_env(recipe, 1, seed=seed, split=split, first_episode=int(episode))
     base = env.base_env
@@ -251,7 +250,7 @@ def record_episode(run_or_path, out: str | Path, *, split: str = "test", seed: i
         _refuse_existing(Path(still), overwrite)
     width, height = max(2, int(width) // 2 * 2), max(2, int(height) // 2 * 2)
     middle = _MiddleFrame()
-    with _atomic(out, ".mp4") as tmp:
+    with writing(out), _atomic(out, ".mp4") as tmp:
         writer = iio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264", quality=quality,
                                 macro_block_size=2, ffmpeg_log_level="error")
         try:

@@ -113,6 +113,12 @@ class FailureMemory(Transform):
         """Forget every recorded entry of every batch row."""
         self._features = self._mask = None
 
+    def recorded_batch(self) -> int | None:
+        """The batch size of the recorded failures, or None while none is recorded."""
+        if self._mask is None or not bool(self._mask.any()):
+            return None
+        return int(self._mask.shape[0])
+
     def fill(self, td: TensorDictBase) -> TensorDictBase:
         """Write the memory (sized for ``td``'s batch, on its device) into ``td``."""
         self._ensure(td.batch_size[0], _device_of(td))

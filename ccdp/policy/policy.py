@@ -47,6 +47,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Composite, Unbounded
 
 from ccdp import keys
+from ccdp.errors import PolicyInputError
 from ccdp.composers import ComposedEps
 from ccdp.util.devices import resolve_device
 from ccdp.diffusion import Sampler
@@ -121,16 +122,40 @@ class CCDPPolicy(TensorDictModuleBase):
 
     @torch.no_grad()
     def select_action(self, observation: TensorDictBase) -> torch.Tensor:
-        """The next executed waypoint [B, d_a] (or [d_a] for an unbatched observation), on the policy's device."""
+        """The next executed waypoint [B, d_a] (or [d_a] for an unbatched observation), on the policy's device.
+
+        Refused (:class:`~ccdp.errors.PolicyInputError`): an observation that is not a TensorDict, one with
+        non-finite values, and a batch size other than the recorded failures' (call :meth:`reset` first)."""
+        self._check_observation(observation)
         unbatched = observation.batch_dims == 0
         td = (observation.unsqueeze(0) if unbatched else observation.clone(False)).to(self.device)
         if not self._queue:
             if self.memory is not None:
+                recorded = self.memory.recorded_batch()
+                if recorded is not None and recorded != td.batch_size[0]:
+                    raise PolicyInputError(f"select_action: a batch of {td.batch_size[0]} observations, but the "
+                                           f"failure memory holds failures of {recorded} scenes; call reset() "
+                                           "before changing the batch size")
                 self.memory.fill(td)
             self._last = self.forward(td)
             self._queue = list(self._last[keys.ACTION].unbind(-2))
         action = self._queue.pop(0)
         return action[0] if unbatched else action
+
+    def _check_observation(self, observation) -> None:
+        needed = [k for k in self.in_keys if k not in (keys.FAILURE_FEATURES, keys.FAILURE_MASK)]
+        if not isinstance(observation, TensorDictBase):
+            raise PolicyInputError(f"select_action: expects a TensorDict holding {', '.join(map(str, needed))} "
+                                   f"(e.g. TensorDict({{'observation': x}}, batch_size=[B])), got "
+                                   f"{type(observation).__name__}")
+        for key in needed:
+            value = observation.get(key, None)
+            if value is None:
+                raise PolicyInputError(f"select_action: the observation TensorDict has no {key!r} "
+                                       f"(the policy reads {', '.join(map(str, needed))})")
+            if value.is_floating_point() and not torch.isfinite(value).all():
+                raise PolicyInputError(f"select_action: {key!r} holds non-finite values (NaN or inf); no action "
+                                       "is sampled from it")
 
     def record_outcome(self, failed, final_state: torch.Tensor | None = None,
                        primitive: torch.Tensor | None = None) -> None:

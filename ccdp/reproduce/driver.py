@@ -23,14 +23,14 @@ recipe's test evaluation are there; a trained run without results is only evalua
 training continues (``train_run(resume=True)``: finished experts kept, an interrupted one from its
 in-progress checkpoint). Every file is written atomically, so none is ever read half-written. A run folder
 that holds a run of another recipe is refused (nothing on disk is lost) unless ``overwrite``, which
-removes the selected runs and their demonstrations first; one whose recipe differs only in how it samples
+redoes the selected runs and their demonstrations, each built beside the old one and swapped in whole when complete; one whose recipe differs only in how it samples
 (:data:`SAMPLING_ONLY_SECTIONS`: ``candidates``, ``graph``) keeps its experts and is evaluated again. ``OUT/timings.json`` keeps each stage's wall
 and CPU seconds.
 """
 
 from __future__ import annotations
 
-import shutil
+import dataclasses
 import time
 from pathlib import Path
 
@@ -55,13 +55,18 @@ VIDEOS = "videos"
 
 
 # ------------------------------------------------------------------ the stages
-def task_demos(out: Path, recipe, times: StageTimes, progress: bool):
-    """The demonstrations a recipe asks for: loaded if this reproduction recorded them, else recorded."""
+def task_demos(out: Path, recipe, times: StageTimes, progress: bool, fresh: set[Path] | None = None):
+    """The demonstrations a recipe asks for: loaded if this reproduction recorded them, else recorded. A folder in
+    ``fresh`` is recorded again (once: it leaves the set), replacing the old dataset whole when the new one is
+    complete."""
     from ccdp.demos.dataset import load_demos, record_requested, save_demos
 
     path = demos_dir(out, recipe)
     label = f"{recipe.task}/demos/{path.name}"
-    if (path / "meta.json").is_file():
+    again = fresh is not None and path in fresh
+    if again:
+        fresh.discard(path)
+    if (path / "meta.json").is_file() and not again:
         times.reused(label, "demos")
         return load_demos(path, horizon=recipe.horizon.as_dict(), task=recipe.task)
 
@@ -73,18 +78,33 @@ def task_demos(out: Path, recipe, times: StageTimes, progress: bool):
 
 
 def run_job(job: Job, demos, meta, seed: int, cache: ExpertCache, times: StageTimes, *, progress: bool,
-            device, workers: int) -> dict:
+            device, workers: int, fresh: bool = False) -> dict:
+    """Train (or continue) and evaluate one run. ``fresh``: redo it from scratch, built beside the old run and
+    swapped in whole when complete (an interrupt leaves the old run as it was)."""
+    from ccdp.runs.directory import replace_whole
+
+    keys = cache.keys(job.recipe, demos)
+    result = None if fresh else finished_result(job, seed)
+    if result is not None:
+        times.reused(job.label, "train")
+        times.reused(job.label, "eval")
+    elif fresh and job.run.exists():
+        result = replace_whole(job.run, lambda tmp: _train_and_evaluate(
+            dataclasses.replace(job, run=tmp), demos, meta, seed, cache, keys, times, progress=progress,
+            device=device, workers=workers))
+    else:
+        result = _train_and_evaluate(job, demos, meta, seed, cache, keys, times, progress=progress, device=device,
+                                     workers=workers)
+    cache.register(job, keys)
+    return result
+
+
+def _train_and_evaluate(job: Job, demos, meta, seed: int, cache: ExpertCache, keys: dict, times: StageTimes, *,
+                        progress: bool, device, workers: int) -> dict:
     from ccdp.evaluate.rollout import evaluate
     from ccdp.train.loop import train_run
     from ccdp.util.devices import device_kwargs
 
-    keys = cache.keys(job.recipe, demos)
-    result = finished_result(job, seed)
-    if result is not None:
-        times.reused(job.label, "train")
-        times.reused(job.label, "eval")
-        cache.register(job, keys)
-        return result
     if (job.run / "TRAINED").exists() and same_recipe(job):
         times.reused(job.label, "train")
     else:
@@ -94,7 +114,6 @@ def run_job(job: Job, demos, meta, seed: int, cache: ExpertCache, times: StageTi
             train_run(job.recipe, job.run, demos, resume=True, progress=progress, demos_meta=meta,
                       **device_kwargs(device))
         times.run(job.label, "train", train)
-    cache.register(job, keys)
 
     def evaluation():
         result = evaluate(job.run, int(job.recipe.eval["episodes"]), seed, progress=progress, device=device,
@@ -116,6 +135,20 @@ def job_video(out: Path, job: Job, seed: int, times: StageTimes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     times.run(job.label, "video", lambda: record_episode(job.run, path, split="test", seed=seed, episode=0,
                                                                   still=path.with_suffix(".png")))
+
+
+def check_replaceable(planned: list[Job], out: Path) -> None:
+    """Refuse an ``overwrite`` that would replace something ccdp did not write: every selected run folder must be a
+    run (or absent), every demonstrations folder a dataset."""
+    from ccdp.demos.dataset import is_dataset
+    from ccdp.errors import OutputError
+    from ccdp.runs.directory import contents, is_run
+
+    for job in planned:
+        for path, test, what in ((job.run, is_run, "a run"), (demos_dir(out, job.recipe), is_dataset, "a dataset")):
+            if path.exists() and not test(path):
+                raise OutputError(f"{path}: is {contents(path)}, where --overwrite would write {what}; move it "
+                                  "away or choose another --out")
 
 
 def reproduce(out: str | Path, *, tasks: list[str] | None = None, methods: list[str] | None = None,
@@ -141,10 +174,9 @@ def reproduce(out: str | Path, *, tasks: list[str] | None = None, methods: list[
         raise CCDPError(f"--workers: must be >= 1, got {workers}")
     if int(jobs) < 1:
         raise CCDPError(f"--jobs: must be >= 1, got {jobs}")
-    StageTimes(out)  # a damaged OUT/timings.json is refused here, before anything is removed
+    StageTimes(out)  # a damaged OUT/timings.json is refused here, before anything is written
     if overwrite:
-        for path in {j.run for j in planned} | {demos_dir(out, j.recipe) for j in planned}:
-            shutil.rmtree(path, ignore_errors=True)
+        check_replaceable(planned, out)
     else:
         for job in planned:
             check_resumable(job)
@@ -152,7 +184,7 @@ def reproduce(out: str | Path, *, tasks: list[str] | None = None, methods: list[
     processes = 1 if int(jobs) == 1 else min(int(jobs), len(groups))
     started = time.perf_counter()
     options = {"out": out, "seed": seed, "device": device, "workers": int(workers),
-               "video_seed": train_seeds[0] if videos else None}
+               "video_seed": train_seeds[0] if videos else None, "overwrite": bool(overwrite)}
     try:
         if processes == 1:
             done = [run_task_jobs(planned, progress=progress, **options)]
@@ -170,16 +202,19 @@ def reproduce(out: str | Path, *, tasks: list[str] | None = None, methods: list[
 
 
 def run_task_jobs(jobs: list[Job], *, out: Path, seed: int, device, workers: int, video_seed: int | None,
-                  progress: bool = True) -> tuple[list[dict], list]:
-    """Run ``jobs`` in order in this process; returns their results and what this process did (stage, status)."""
+                  progress: bool = True, overwrite: bool = False) -> tuple[list[dict], list]:
+    """Run ``jobs`` in order in this process; returns their results and what this process did (stage, status).
+    ``overwrite``: every job's run and demonstrations are redone, each replaced whole when complete."""
     from ccdp.evaluate.metrics import summary_line
 
     times, cache, results = StageTimes(out), ExpertCache(), []
+    fresh_demos = {demos_dir(out, job.recipe) for job in jobs} if overwrite else None
     for job in jobs:
         if not progress:  # no bars (task processes side by side): one line as each run starts
             print(f"{job.label}: started", flush=True)
-        demos, meta = task_demos(out, job.recipe, times, progress)
-        result = run_job(job, demos, meta, seed, cache, times, progress=progress, device=device, workers=workers)
+        demos, meta = task_demos(out, job.recipe, times, progress, fresh_demos)
+        result = run_job(job, demos, meta, seed, cache, times, progress=progress, device=device, workers=workers,
+                         fresh=overwrite)
         results.append({**result, "train_seed": job.train_seed})
         print(summary_line(result) + f"  train seed {job.train_seed}", flush=True)
         if video_seed is not None and job.train_seed == video_seed:

@@ -4,7 +4,6 @@ finished runs are kept."""
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 
 import yaml
@@ -43,6 +42,36 @@ class Job:
 
 def run_dir(out: Path, task: str, method: str, train_seed: int) -> Path:
     return Path(out) / task / method / f"seed{train_seed}"
+
+
+#: what a reproduction writes at its top (beside OUT/<task>/): the report, the stage times, the figures
+REPORT_FILES = ("results.md", "results.csv", "timings.json", "timings.json.lock")
+
+
+def is_reproduction(path: Path) -> bool:
+    """Whether ``path`` is a reproduction tree ccdp wrote: its report files and figures, ``videos/``, and task
+    folders holding ``demos/`` and method folders of ``seed<k>`` runs, nothing else."""
+    from ccdp.runs.directory import visible_entries
+
+    path = Path(path)
+    if not path.is_dir():
+        return False
+    found = False
+    for name in visible_entries(path):
+        entry = path / name
+        if name in REPORT_FILES or name.endswith(".png") and entry.is_file() or name == "videos" and entry.is_dir():
+            found = True
+            continue
+        if not entry.is_dir():
+            return False
+        for method in visible_entries(entry):
+            if method == "demos":
+                continue
+            runs = entry / method
+            if not runs.is_dir() or not all(r.startswith("seed") and r[4:].isdigit() for r in visible_entries(runs)):
+                return False
+            found = True
+    return found
 
 
 def demos_dir(out: Path, recipe) -> Path:
@@ -117,9 +146,11 @@ def finished_result(job: Job, seed: int) -> dict | None:
     """The run's results, if the run is finished: trained from this recipe and evaluated as it asks."""
     if not ((job.run / "TRAINED").exists() and same_recipe(job)):
         return None
+    from ccdp.evaluate.results import ResultsError, read_results
+
     try:
-        result = json.loads((job.run / "results.json").read_text())
-    except (OSError, ValueError):
+        result = read_results(job.run / "results.json")
+    except ResultsError:  # missing or damaged: the run is evaluated again
         return None
     expected = {"task": job.task, "method": job.recipe.method, "split": "test", "seed": seed,
                 "episodes": int(job.recipe.eval["episodes"])}

@@ -14,8 +14,9 @@ from ccdp.tasks.registry import make_env, task_class
 
 def write_png(path: str | Path, rgb: np.ndarray) -> Path:
     """Write an [H, W, 3] uint8 image as a PNG file."""
+    from ccdp.util.files import atomic_write
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     h, w, _ = rgb.shape
     raw = b"".join(b"\x00" + rgb[row].astype(np.uint8).tobytes() for row in range(h))
 
@@ -24,8 +25,7 @@ def write_png(path: str | Path, rgb: np.ndarray) -> Path:
 
     png = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
     png += chunk(b"IDAT", zlib.compress(raw, 9)) + chunk(b"IEND", b"")
-    path.write_bytes(png)
-    return path
+    return atomic_write(path, lambda tmp: tmp.write_bytes(png))
 
 
 def render_scene(task: str, out: str | Path, *, seed: int = 0, after_demo: bool = False,

@@ -107,7 +107,7 @@ def fit_expert(expert: Expert, rows: TensorDict, present: dict[str, torch.Tensor
 
     main = distributed.is_main()
     held_out = ValidationLoss(validation, schedule, seed=seed, device=device) if validation and main else None
-    log.begin(desc, phase)
+    log.begin(desc, phase, start)
     bar = tqdm(range(start, steps), desc=desc, unit="step", disable=None if progress and main else True,
                leave=False, initial=start, total=steps)
     expert.train()

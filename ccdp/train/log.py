@@ -82,8 +82,31 @@ class LossLog:
         self.phase = "demos"
         self.extra: dict[str, float] = {}
 
-    def begin(self, expert: str, phase: str) -> None:
+    def begin(self, expert: str, phase: str, start: int = 0) -> None:
+        """A fitting of ``expert``'s ``phase`` starts at optimizer step ``start``: rows the log already holds for it
+        from that step on (written after the checkpoint it resumes from, or by a training it replaces) are
+        dropped, so the log holds every (expert, phase, step) once."""
         self.phase, self.extra = phase, {}
+        self._drop_rows(expert, phase, start)
+
+    def _drop_rows(self, expert: str, phase: str, start: int) -> None:
+        self.file.flush()
+        with self.path.open(newline="") as f:
+            rows = list(csv.reader(f))
+        stale = [r for r in rows[1:] if len(r) > 2 and r[0] == expert and r[1] == phase and int(r[2]) >= start]
+        if not stale:
+            return
+        kept = [rows[0]] + [r for r in rows[1:] if not (len(r) > 2 and r[0] == expert and r[1] == phase
+                                                         and int(r[2]) >= start)]
+        self.file.close()
+        from ccdp.util.files import atomic_write
+
+        def write(tmp: Path) -> None:
+            with tmp.open("w", newline="") as out:
+                csv.writer(out).writerows(kept)
+        atomic_write(self.path, write)
+        self.file = self.path.open("a", newline="")
+        self.writer = csv.writer(self.file)
 
     def attach(self, **metrics: float | None) -> None:
         """Metrics of the row the next :meth:`write` makes (None: not measured at that step)."""
@@ -115,6 +138,9 @@ class NullLog(LossLog):
 
     def __init__(self):
         self.phase, self.extra = "demos", {}
+
+    def begin(self, expert: str, phase: str, start: int = 0) -> None:
+        self.phase, self.extra = phase, {}
 
     def write(self, expert: str, step: int, loss: float, lr: float) -> None:
         self.extra = {}

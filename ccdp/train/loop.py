@@ -59,8 +59,11 @@ from ccdp.util.records import text_hash, versions
 def train_run(recipe: Recipe, run: str | Path, demos: TensorDict, *, resume: bool = False,
               progress: bool = True, save_every: int = SAVE_EVERY, demos_meta: dict | None = None,
               logger: str | None = "csv", device: torch.device | str | None = None,
-              prepared: TrainingPlan | None = None) -> dict[str, Expert]:
+              prepared: TrainingPlan | None = None, resumable: bool = True) -> dict[str, Expert]:
     """Train every expert of ``recipe`` on ``demos`` into the run directory ``run``; returns the experts.
+
+    ``resumable``: on Ctrl-C, say that ``--resume`` continues the run (False when ``run`` is a temporary folder
+    that is removed on an interrupt, as in a replacement of a whole run).
 
     Without ``resume`` the run's own files (not ``RUN/demos``) are removed first. With it, what is kept and
     what is retrained is decided (and printed) before anything is written.
@@ -112,7 +115,7 @@ def train_run(recipe: Recipe, run: str | Path, demos: TensorDict, *, resume: boo
                                         seed=compiled.networks[step.name].seeds.check)
                 save_hole_check(run, step.name, check)
     except KeyboardInterrupt:
-        if out.enabled:
+        if out.enabled and resumable:
             print(f"interrupted: the finished experts and an in-progress checkpoint are in {run / 'experts'}; "
                   "continue with --resume", flush=True)
         raise

@@ -11,6 +11,10 @@ from pathlib import Path
 
 from ccdp.errors import CCDPError
 from ccdp.train.log import read_log
+from ccdp.util.files import atomic_write
+
+#: the picture formats plot_training writes
+FORMATS = (".png", ".pdf", ".svg")
 
 
 def _series(rows: list[dict], key: str) -> tuple[list[int], list[float]]:
@@ -73,7 +77,10 @@ def plot_training(run: str | Path, out: str | Path | None = None) -> Path:
             axes[i][j].axis("off")
     fig.tight_layout()
     out = Path(out) if out is not None else run / "train_curves.png"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    if out.suffix.lower() not in FORMATS:
+        raise CCDPError(f"{out}: must name a FILE.png, FILE.pdf or FILE.svg")
+    try:
+        atomic_write(out, lambda tmp: fig.savefig(tmp, dpi=110, format=out.suffix.lower()[1:]))
+    finally:
+        plt.close(fig)
     return out
