@@ -22,8 +22,10 @@ BASE = {"task": "reach2d", "seed": 0, "horizon": {"history": 0, "predict": 4, "e
 RECOVERY = {"source": "recovery", "states": 8, "actions_per_state": 4}
 VARIANTS = {
     "mlp recovery": {"recovery": {"type": "mlp", "conditions": ["failure"], "hidden": [16], "data": RECOVERY}},
+    # at the shipped set width and batch: the pooling's gather then has enough rows for a parallel backward
     "set_mlp recovery": {"recovery": {"type": "set_mlp", "conditions": ["failure_set"], "hidden": [16],
-                                      "set_hidden": 8, "data": {**RECOVERY, "set_size": 3, "sets_per_state": 2}}},
+                                      "set_hidden": 128, "train": {"batch_size": 256},
+                                      "data": {**RECOVERY, "set_size": 3, "sets_per_state": 2}}},
     "unet state": {"state": {"type": "unet", "conditions": ["observation"], "down_dims": [8, 16],
                              "time_embed": 8}},
 }

@@ -106,6 +106,11 @@ class SetDenoiser(nn.Module):
         φ runs on the filled slots only (a memory of N_max = 30 slots holds 12 on average in BP's training
         sets), and φ's first layer takes the time embedding's share once per row: W [z, a − z, emb] + b =
         W_z [z, a − z] + (W_emb emb + b), the same parameters as one layer over the concatenation.
+
+        Rows are gathered with ``index_select``, whose gradient (``index_add``) sums in a fixed order on the CPU:
+        the gradient of ``x[row]`` is an ``index_put_(accumulate=True)``, which PyTorch documents as
+        nondeterministic on CPU tensors (its threads add into shared rows in any order; two trainings then
+        differ at the last float bit, in the recovery expert's Adam moments and, over steps, its weights).
         """
         batch = noisy_action.shape[0]
         z = members.reshape(batch, self.slots, self.element_dim)
@@ -114,11 +119,11 @@ class SetDenoiser(nn.Module):
         element = z[row, slot]  # [M, d_z]: the filled slots, row-major
         if self.use_offset:
             z_action = element * self.offset_scale + self.offset_shift
-            element = torch.cat([element, noisy_action.reshape(batch, -1)[row] - z_action], dim=-1)
+            element = torch.cat([element, noisy_action.reshape(batch, -1).index_select(0, row) - z_action], dim=-1)
         first, rest = self.phi[0], self.phi[1:]
         width = element.shape[-1]
         time_part = nn.functional.linear(self.time_embedding(t), first.weight[:, width:], first.bias)  # [B, h]
-        code = rest(nn.functional.linear(element, first.weight[:, :width]) + time_part[row])  # [M, h]
+        code = rest(nn.functional.linear(element, first.weight[:, :width]) + time_part.index_select(0, row))  # [M, h]
         count = filled.sum(1, keepdim=True)
         largest = code.new_zeros(batch, code.shape[-1]).scatter_reduce(
             0, row.unsqueeze(1).expand_as(code), code, "amax", include_self=False)  # an empty set's row stays 0
