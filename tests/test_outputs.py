@@ -361,3 +361,10 @@ def test_a_change_of_batch_size_with_recorded_failures_is_refused(trained_ccdp):
         policy.select_action(TensorDict({"observation": torch.zeros(3, 2)}, batch_size=[3]))
     policy.reset()
     assert policy.select_action(TensorDict({"observation": torch.zeros(3, 2)}, batch_size=[3])).shape[0] == 3
+
+
+def test_every_file_of_a_run_is_written_readable_by_others(trained):
+    modes = {p.relative_to(trained).as_posix(): p.stat().st_mode & 0o777 for p in trained.rglob("*")
+             if p.is_file() and "demos" not in p.parts and "logs" not in p.parts}
+    assert modes["recipe.yaml"] == 0o644  # the shared atomic writer's mode, not mkstemp's 0600
+    assert {m for m in modes.values()} <= {0o644}, modes
