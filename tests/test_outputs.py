@@ -368,3 +368,15 @@ def test_every_file_of_a_run_is_written_readable_by_others(trained):
              if p.is_file() and "demos" not in p.parts and "logs" not in p.parts}
     assert modes["recipe.yaml"] == 0o644  # the shared atomic writer's mode, not mkstemp's 0600
     assert {m for m in modes.values()} <= {0o644}, modes
+
+
+def test_a_reproduction_killed_early_is_still_recognized_as_one(tmp_path):
+    from ccdp.reproduce.jobs import is_reproduction
+
+    out = tmp_path / "quick"
+    (out / "button_pressing" / "demos" / "40ep-seed0-H0L8p8").mkdir(parents=True)
+    assert is_reproduction(out)
+    (out / "button_pressing" / "dp" / "seed0").mkdir(parents=True)
+    assert is_reproduction(out)
+    (out / "notes.txt").write_text("mine")
+    assert not is_reproduction(out)

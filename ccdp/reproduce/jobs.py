@@ -65,12 +65,12 @@ def is_reproduction(path: Path) -> bool:
         if not entry.is_dir():
             return False
         for method in visible_entries(entry):
-            if method == "demos":
-                continue
             runs = entry / method
-            if not runs.is_dir() or not all(r.startswith("seed") and r[4:].isdigit() for r in visible_entries(runs)):
-                return False
-            found = True
+            if method == "demos" or runs.is_dir() and all(r.startswith("seed") and r[4:].isdigit()
+                                                           for r in visible_entries(runs)):
+                continue
+            return False
+        found = True  # a task folder (a reproduction killed early may hold only its demonstrations)
     return found
 
 
