@@ -306,6 +306,7 @@ def cli_reproduce(args: argparse.Namespace) -> int:
     from ccdp.config.checks import SEED_LIMIT, cli_int_list
     from ccdp.reproduce.scheduler import default_jobs
     from ccdp.reproduce.driver import reproduce
+    from ccdp.reproduce.jobs import default_recipes_dir
 
     if args.report_only:
         from ccdp.reproduce.report import REPORT_OUTPUTS, load_results, write_report
@@ -326,7 +327,7 @@ def cli_reproduce(args: argparse.Namespace) -> int:
         options["train_seeds"] = cli_int_list(args.train_seeds, "--train-seeds", minimum=0, maximum=SEED_LIMIT - 1)
     tasks, methods = _comma_list(args.tasks, "--tasks"), _comma_list(args.methods, "--methods")
     check = dict(flag="--out", kind="reproduction", overwrite=args.overwrite, resume=True,
-                 inputs=_inputs({"--recipes": args.recipes}))
+                 inputs=_inputs({"--recipes": args.recipes or default_recipes_dir()}))
     check_folder(args.out, **check)
     with exclusive(args.out):
         check_folder(args.out, **check)  # again, now that no other command writes it
