@@ -294,6 +294,7 @@ def test_deployment_api_as_the_readme_shows(trained_dp):
     out = env.step(observation_td.set("action", action.unsqueeze(1)))
     policy.record_outcome(failed=out["next", "failure"].reshape(4))
     assert policy.memory.fill(observation_td.clone())["failures", "mask"].sum() == out["next", "failure"].sum()
+    policy.reset()  # a new batch size: the failures of the 4 scenes are forgotten first
     single = policy.select_action(env.reset()[0])  # an unbatched observation gives one waypoint
     assert single.shape == (2,)
 
