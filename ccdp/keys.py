@@ -28,6 +28,8 @@ IMPLICIT_COUNTS = "implicit_counts"  # bool [B, 1]: this step's implicit_ok coun
 SUBGOAL_REACHED = "subgoal_reached"  # bool [B, 1]: this chunk completed one sub-goal (multi-goal tasks)
 DIVERGED = "diverged"  # bool [B, 1]: the sampler met a non-finite ε or x̂0 in some step of this chunk
 CLIPPED_STEPS = "clipped_steps"  # long [B, 1]: denoising steps of this chunk where the x̂0 clamp changed x̂0
+EVALUATIONS = "denoiser_evaluations"  # long [B, 1]: composed-ε̂ evaluations this chunk cost its scene (sampling
+#   steps × corrector particles and moves × candidates, and the candidates' ranking)
 
 # Failure memory
 FAILURES = "failures"

@@ -142,6 +142,9 @@ def test_the_shipped_door_opening_recipe_keeps_the_chunk_its_graph_finds_most_li
     td[keys.FAILURE_MASK][0, 0] = True
     out = policy(td)
     assert out[keys.ACTION_CHUNK].shape == (3, 8, 3)
+    # the chunk's cost: scene 0 drew 8 candidates of 2 DDIM steps each and ranked them (5 noise levels, in
+    # antithetic pairs); the scenes without a failure drew one chunk
+    assert out[keys.EVALUATIONS].flatten().tolist() == [8 * 2 + 8 * 2 * 5, 2, 2]
     z = normalizers.key_feature.normalize
     distance = (z(out[keys.ACTION_CHUNK][0].flatten()) - z(failed.flatten())).square().sum()
     assert bool(policy.candidates.last_all_repeat[0]) or distance >= recipe.failures["delta_z"]

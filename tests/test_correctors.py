@@ -148,6 +148,10 @@ def test_langevin_costs_steps_extra_calls_and_moves_towards_the_product():
     sampler = DDPMSampler(SCHEDULE, clip_x0=None, corrector=LangevinCorrector(steps=2, c=0.1))
     langevin = remaining_share(sample(sampler, module, 2000, seed=5))
     assert module.calls == 100 + 2 * 99  # S extra calls per step, none after the last
+    assert sampler.last_evaluations == module.calls  # the sample's cost, as the policy reports it per chunk
+    smc = DDIMSampler(SCHEDULE, 10, 1.0, corrector=SMCCorrector(4))
+    sample(smc, module, 3)
+    assert smc.last_evaluations == 10 * 4  # each returned sample: its 4 particles' 10 steps
     assert plain + 0.02 < langevin < EXACT_SHARE  # measured 0.63 -> 0.68 (S = 2)
 
 

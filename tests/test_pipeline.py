@@ -129,6 +129,11 @@ def test_results_json_fields(trained_dp):
     clipped = batch[keys.CLIPPED_STEPS].reshape(60, -1)
     assert result["clipped_steps"] == sum(int(clipped[b, :end + 1].sum()) for b, end in enumerate(ends))
     assert result["diverged_samples"] == 0
+    # the evaluation's cost: every chunk inside a first episode costs the sampler's steps (DP: one ε̂ per step)
+    steps = len(build_policy(run).sampler.timesteps())
+    chunks = sum(end + 1 for end in ends)
+    assert result["denoiser_evaluations"] == steps * chunks
+    assert result["denoiser_evaluations_per_attempt"] == pytest.approx(steps * chunks / sum(result["attempts"]))
 
 
 def test_eval_does_not_depend_on_the_batch_size(trained_dp, tmp_path):

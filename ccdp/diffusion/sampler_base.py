@@ -144,6 +144,8 @@ class Sampler(nn.Module):
             some step (a diverged sample).
         last_clipped_steps: long [*batch]: in how many steps the x̂0 clamp
             changed the prediction.
+        last_evaluations: int: how many times each returned sample's ε̂ was evaluated (the reverse
+            steps and the corrector's moves, times its particles): the sample's denoising cost.
     """
 
     #: whether :meth:`update` reads ε (DDIM's direction term); DDPM's posterior mean needs x̂0 only,
@@ -160,6 +162,7 @@ class Sampler(nn.Module):
         self.clip_x0 = None if clip_x0 is None else float(clip_x0)
         self.last_nonfinite: torch.Tensor | None = None
         self.last_clipped_steps: torch.Tensor | None = None
+        self.last_evaluations: int = 0
         self.corrector = None
         self._table: tuple | None = None  # (key, table): see coefficient_table
         if corrector is not None:
@@ -295,6 +298,13 @@ class Sampler(nn.Module):
         returned row, whose flags ``last_nonfinite`` / ``last_clipped_steps`` report.
         """
         scenes = tuple(td.batch_size)
+        calls = 0
+
+        def counted(rows: TensorDictBase) -> TensorDictBase:  # every call evaluates ε̂ on every row once
+            nonlocal calls
+            calls += 1
+            return eps_module(rows)
+
         reference = self.schedule.alphas_cumprod
         dtype, device = reference.dtype, reference.device
         tabled = self._tabled()
@@ -331,7 +341,7 @@ class Sampler(nn.Module):
                 t_next = torch.full_like(t_now, timesteps[k + 1] if k + 1 < num_steps else -1)
             tdio.put(td, keys.NOISY_ACTION, x)
             tdio.put(td, keys.TIMESTEP, t_now)
-            returned = eps_module(td)
+            returned = counted(td)
             eps = tdio.get(returned, keys.EPS)
             if eps is None:
                 raise KeyError(f"the eps module returned a TensorDict without {keys.EPS!r}")
@@ -354,7 +364,7 @@ class Sampler(nn.Module):
             if run is None:
                 x = x_prev
                 continue
-            correction = run.after_step(k, t_now, t_next, x, x_prev, returned, eps_module)
+            correction = run.after_step(k, t_now, t_next, x, x_prev, returned, counted)
             x = correction.prev_sample
             if correction.nonfinite is not None:
                 flags.nonfinite |= correction.nonfinite
@@ -367,4 +377,5 @@ class Sampler(nn.Module):
             x, nonfinite, clipped = x[chosen], nonfinite[chosen], clipped[chosen]
         self.last_nonfinite = nonfinite
         self.last_clipped_steps = clipped
+        self.last_evaluations = calls * particles
         return x

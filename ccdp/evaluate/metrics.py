@@ -33,7 +33,8 @@ def episode_metrics(batch: TensorDict, delta_z: float, key_feature_normalizer: N
     distance of the key feature ``feature``, normalized by ``key_feature_normalizer`` when given),
     ``implicit_counted`` / ``implicit_ok`` (attempts the implicit objective judges / respected, or for
     ``implicit_scope="episode"`` 0/1 per episode: judged at all / every judged attempt respected),
-    ``diverged`` and ``clipped_steps``.
+    ``diverged``, ``clipped_steps`` and ``evaluations`` (the composed-ε̂ evaluations of the episode's chunks:
+    :data:`ccdp.keys.EVALUATIONS`, 0 where the policy does not write it).
     """
     B, T = batch.batch_size
     nxt = batch["next"]
@@ -65,6 +66,8 @@ def episode_metrics(batch: TensorDict, delta_z: float, key_feature_normalizer: N
         implicit_counted, implicit_ok = counted.sum(1), respected.sum(1)
     rows = torch.arange(B)
     clipped = batch[keys.CLIPPED_STEPS].reshape(B, T) if keys.CLIPPED_STEPS in batch.keys() else torch.zeros(B, T)
+    evaluations = (batch[keys.EVALUATIONS].reshape(B, T) if keys.EVALUATIONS in batch.keys()
+                   else torch.zeros(B, T, dtype=torch.long))
     subgoals = nxt[keys.SUBGOALS].reshape(B, T)[rows, first_done] if keys.SUBGOALS in nxt.keys() else None
     return {
         "success": flag(nxt, keys.SUCCESS)[rows, first_done],
@@ -73,6 +76,7 @@ def episode_metrics(batch: TensorDict, delta_z: float, key_feature_normalizer: N
         "after_failure": after_failure.sum(1), "repeats": repeats.sum(1),
         "implicit_counted": implicit_counted, "implicit_ok": implicit_ok,
         "diverged": (diverged & in_episode).sum(1), "clipped_steps": (clipped * in_episode).sum(1).long(),
+        "evaluations": (evaluations * in_episode).sum(1).long(),
     }
 
 

@@ -201,6 +201,9 @@ def evaluate(run: TrainedRun | str | Path, episodes: int, seed: int = 0, batch_s
                                if num_subgoals > 1 else None),
         "scenarios": scenarios,
         "diverged_samples": total("diverged"),
+        # the evaluation's cost: composed-ε̂ evaluations (sampling steps × particles × candidates, ranking included)
+        "denoiser_evaluations": total("evaluations"),
+        "denoiser_evaluations_per_attempt": total("evaluations") / max(int(attempts.sum()), 1),
         "clipped_steps": total("clipped_steps"),
         "repeat_feature": feature,
         "delta_z": float(recipe.failures["delta_z"]),

@@ -70,6 +70,11 @@ class DenoisingRank(nn.Module):
         self.register_buffer("timesteps", steps)
         self.register_buffer("abar", alphas_cumprod[steps].float())
 
+    @property
+    def evaluations(self) -> int:
+        """ε evaluations per ranked chunk: each noise level, in its antithetic pair."""
+        return 2 * int(self.timesteps.shape[0])
+
     def forward(self, td: TensorDictBase, chunks: torch.Tensor) -> torch.Tensor:
         """Denoising error [R] of normalized ``chunks`` [R, L, d_a] at the conditions in ``td`` [R]."""
         R, levels = chunks.shape[0], self.timesteps.shape[0]

@@ -100,7 +100,7 @@ class CCDPPolicy(TensorDictModuleBase):
             wanted += [k for k in candidates.rank.expert.in_keys
                        if k not in wanted and k not in (keys.NOISY_ACTION, keys.TIMESTEP)]
         self.in_keys = wanted
-        self.out_keys = ([keys.ACTION, keys.ACTION_CHUNK, keys.DIVERGED, keys.CLIPPED_STEPS]
+        self.out_keys = ([keys.ACTION, keys.ACTION_CHUNK, keys.DIVERGED, keys.CLIPPED_STEPS, keys.EVALUATIONS]
                          + ([keys.REGION] if selector else []))
 
     @classmethod
@@ -189,7 +189,8 @@ class CCDPPolicy(TensorDictModuleBase):
         out = {keys.ACTION: Unbounded(shape=(self.execute, self.action_dim)),
                keys.ACTION_CHUNK: Unbounded(shape=(self.predict, self.action_dim)),
                keys.DIVERGED: Unbounded(shape=(1,), dtype=torch.bool),
-               keys.CLIPPED_STEPS: Unbounded(shape=(1,), dtype=torch.long)}
+               keys.CLIPPED_STEPS: Unbounded(shape=(1,), dtype=torch.long),
+               keys.EVALUATIONS: Unbounded(shape=(1,), dtype=torch.long)}
         if self.selector is not None:
             out[keys.REGION] = Unbounded(shape=(self.selector.num_regions,))
         return Composite(out, shape=(), device=self.device)
@@ -244,13 +245,16 @@ class CCDPPolicy(TensorDictModuleBase):
         chunk = self.action_normalizer.unnormalize(normalized)
         chunk = torch.maximum(torch.minimum(chunk, self.action_high), self.action_low)
         nonfinite, clipped = self.sampler.last_nonfinite, self.sampler.last_clipped_steps
+        evaluations = torch.full((n,), self.sampler.last_evaluations, dtype=torch.long, device=chunk.device)
         if counts is not None:
+            evaluations = counts * self.sampler.last_evaluations
             rank, errors = self.candidates.rank, None
             if rank is not None:  # only the rows of scenes that drew several candidates need a likelihood
                 contested = (counts > 1)[rows]
                 errors = torch.zeros(chunk.shape[0], dtype=chunk.dtype, device=chunk.device)
                 if contested.any():
                     errors[contested] = rank(sampled[contested], self.action_normalizer.normalize(chunk[contested]))
+                evaluations = evaluations + torch.where(counts > 1, counts * rank.evaluations, 0)
             kept = self.candidates.choose(chunk, counts, work[keys.FAILURE_FEATURES], work[keys.FAILURE_MASK], errors)
             chunk, nonfinite, clipped = chunk[kept], nonfinite[kept], clipped[kept]
         chunk = chunk.reshape(*batch, *chunk.shape[1:])
@@ -258,4 +262,5 @@ class CCDPPolicy(TensorDictModuleBase):
         td[keys.ACTION] = chunk[..., : self.execute, :].clone()
         td[keys.DIVERGED] = nonfinite.reshape(*batch, 1)
         td[keys.CLIPPED_STEPS] = clipped.reshape(*batch, 1)
+        td[keys.EVALUATIONS] = evaluations.reshape(*batch, 1)
         return td
