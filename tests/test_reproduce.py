@@ -7,6 +7,7 @@ a training, each then resumed with the same command. DP's expert is named and sp
 expert, so the two have one training record and CCDP borrows DP's network.
 """
 
+import csv
 import json
 import os
 import shutil
@@ -41,6 +42,9 @@ RECIPES = {
                                       "train": {"steps": 1500},  # in-progress checkpoints at 500, 1000
                                       "data": {"source": "recovery", "states": 8, "actions_per_state": 4}}},
              "graph": {"base": "prior", "terms": ["state", {"expert": "recovery", "foreach": "failures"}]}},
+    # DP at CCDP's compute: its expert trained once (DP's), 4 ranked candidates after a failure
+    "dp_candidates": {"method": "dp_candidates", "experts": {"state": STATE}, "graph": "state",
+                      "candidates": {"count": 4, "keep": "likely", "expert": "graph"}},
 }
 REPORT = ("results.md", "results.csv")
 RESULTS = [f"reach2d/{m}/seed0/results.json" for m in RECIPES]
@@ -87,7 +91,19 @@ def interrupt_when(args, path, sig):
 
 
 def files(out, names):
-    return {name: (out / name).read_bytes() for name in names}
+    """The files' bytes; the report's with its eval-seconds column left out (a measured time, not a result)."""
+    return {name: without_wall_seconds(name, (out / name).read_bytes()) for name in names}
+
+
+def without_wall_seconds(name, data: bytes) -> bytes:
+    if name == "results.csv":
+        rows = list(csv.reader(data.decode().splitlines()))
+        column = rows[0].index("eval_wall_s")
+        return "\n".join(",".join(r[:column] + r[column + 1:]) for r in rows).encode()
+    if name == "results.md":  # the table's last column is the evaluation's wall seconds
+        lines = data.decode().splitlines()
+        return "\n".join(line.rsplit("|", 2)[0] if line.startswith("|") else line for line in lines).encode()
+    return data
 
 
 @pytest.fixture(scope="module")
@@ -103,10 +119,18 @@ def test_reproduction_writes_the_report_and_shares_the_demos_and_equal_experts(r
     for name in (*REPORT, *RESULTS, "success_rate.png", "success_by_attempt.png", "timings.json"):
         assert (out / name).is_file(), name
     table = (out / "results.md").read_text()
-    for label in ("| reach2d | DP |", "| reach2d | DP* |", "| reach2d | CCDP |"):
+    for label in ("| reach2d | DP |", "| reach2d | DP + K |", "| reach2d | DP* |", "| reach2d | CCDP |"):
         assert label in table
+    rows = {r["method"]: r for r in csv.DictReader((out / "results.csv").open())}
+    # the cost columns: DP's chunk is its 3 DDIM steps (one chunk per attempt); DP + K's first attempt costs the
+    # same, each later one 4 candidates x 3 steps and their ranking (4 x 2 x 5 noise levels); wall seconds timed
+    assert float(rows["dp"]["denoiser_evaluations_per_attempt"]) == 3
+    assert 3 < float(rows["dp_candidates"]["denoiser_evaluations_per_attempt"]) < 4 * 3 + 4 * 2 * 5
+    assert all(float(r["eval_wall_s"]) > 0 for r in rows.values())
+    assert "ε̂ evals / attempt" in table
     assert [p.name for p in (out / "reach2d" / "demos").iterdir()] == ["16ep-seed0-H0L1p1"]  # recorded once
     assert "reach2d/ccdp/seed0: reusing expert 'state' from reach2d/dp/seed0" in stdout
+    assert "reach2d/dp_candidates/seed0: reusing expert 'state' from reach2d/dp/seed0" in stdout
     assert "reusing expert 'prior'" not in stdout and "reusing expert 'policy'" not in stdout
 
 

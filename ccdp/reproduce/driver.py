@@ -46,7 +46,7 @@ from ccdp.reproduce.jobs import (
     plan_jobs,
     same_recipe,
 )
-from ccdp.reproduce.report import METHODS, sort_results, write_report
+from ccdp.reproduce.report import sort_results, write_report
 from ccdp.reproduce.scheduler import run_in_processes
 from ccdp.reproduce.stage_times import StageTimes
 from ccdp.util.files import write_json
@@ -168,7 +168,7 @@ def reproduce(out: str | Path, *, tasks: list[str] | None = None, methods: list[
         raise CCDPError(f"{recipes}: no recipes directory; pass --recipes DIR")
     tasks = tasks or default_tasks(recipes)
     train_seeds = [0] if train_seeds is None else list(dict.fromkeys(train_seeds))
-    planned = plan_jobs(out, tasks=tasks, methods=list(methods or METHODS), quick=quick, seed=seed,
+    planned = plan_jobs(out, tasks=tasks, methods=list(methods) if methods else None, quick=quick, seed=seed,
                         recipes=recipes, train_seeds=train_seeds)
     if int(workers) < 1:
         raise CCDPError(f"--workers: must be >= 1, got {workers}")

@@ -81,21 +81,34 @@ def demos_dir(out: Path, recipe) -> Path:
     return Path(out) / recipe.task / "demos" / name
 
 
+#: the name ending of a compute-matched baseline: a baseline's recipe with CCDP's candidates section
+MATCHED_SUFFIX = "_candidates"
+
+
+def default_methods(recipes: Path, task: str) -> list[str]:
+    """The methods of :data:`METHODS` the task has a recipe for: DP, DP* and CCDP, and the compute-matched
+    ``dp_candidates`` / ``dp_star_candidates`` where its CCDP draws candidate chunks."""
+    return [m for m in METHODS if (recipes / task / f"{m}.yaml").is_file()]
+
+
 def plan_jobs(out: Path, *, tasks, methods, quick: bool, seed: int, recipes: Path, train_seeds) -> list[Job]:
-    """Every run, its recipe loaded and validated (before anything is written)."""
+    """Every run, its recipe loaded and validated (before anything is written). ``methods`` None: each task's
+    :func:`default_methods`."""
     from ccdp.config.load import load_recipe
 
-    for m in methods:  # a method is a recipe file recipes/<task>/<method>.yaml (dp, dp_star, ccdp, ccdp_set, …)
+    for m in methods or ():  # a method is a recipe file recipes/<task>/<method>.yaml (dp, dp_star, ccdp, ccdp_set, …)
         if m.startswith("_") or not m.replace("_", "").isalnum():  # _NAME.yaml: a base the methods extend
             raise CCDPError(f"--methods: {m!r} is not a recipe name (e.g. {', '.join(METHODS)}, ccdp_paper, ccdp_set)")
     jobs = []
     for t in tasks:
-        for m in methods:
+        for m in methods or default_methods(recipes, t):
             path = recipes / t / f"{m}.yaml"
             if not path.is_file():
                 raise CCDPError(f"--tasks/--methods: no recipe {path}")
             for k in train_seeds:
                 recipe = load_recipe(path, overrides=[f"seed={seed}", f"train.seed={k}"], quick=quick)
+                if methods is None and m.endswith(MATCHED_SUFFIX) and recipe.candidates is None:
+                    break  # one chunk per attempt at this size, as CCDP's: the baseline's own row is the matched one
                 jobs.append(Job(t, m, k, recipe, run_dir(out, t, m, k)))
     return jobs
 

@@ -5,7 +5,9 @@ writes, atomically (a temporary file, then a rename):
 
 - ``results.csv``: one row per run (task, method, training seed);
 - ``results.md``: per task × method the mean ± std over training seeds and the Wilson 95 % interval of
-  all the row's test episodes pooled, beside the paper's numbers (Fig. 5);
+  all the row's test episodes pooled, beside the paper's numbers (Fig. 5), and what the evaluation cost:
+  composed-ε̂ evaluations per attempt (from the rollout) and the evaluation stage's wall seconds (from
+  ``OUT/timings.json``, where the reproduction timed it);
 - ``success_rate.png`` / ``implicit_objective.png``: the paper's Fig. 4 layout — grouped bars per task,
   DP / DP* / CCDP, the paper's bar (hatched, light) beside ours (solid); the error bar of a success bar is
   the Wilson interval of the pooled episodes, that of an implicit-objective bar the run's own Wilson
@@ -28,8 +30,11 @@ from pathlib import Path
 from ccdp.evaluate.metrics import wilson_interval
 from ccdp.util.files import atomic_write
 
-METHODS = ("dp", "dp_star", "ccdp")
-METHOD_LABELS = {"dp": "DP", "dp_star": "DP*", "ccdp": "CCDP", "ccdp_paper": "CCDP (paper)",
+#: the methods of a reproduction, in the tables' order: each baseline, then the same at CCDP's candidate count K
+#: (K chunks per attempt, the failure filter, the most likely kept: the compute-matched rows), then CCDP
+METHODS = ("dp", "dp_candidates", "dp_star", "dp_star_candidates", "ccdp")
+METHOD_LABELS = {"dp": "DP", "dp_candidates": "DP + K", "dp_star": "DP*", "dp_star_candidates": "DP* + K",
+                 "ccdp": "CCDP", "ccdp_paper": "CCDP (paper)",
                  "ccdp_set": "CCDP-set", "ccdp_energy": "CCDP-energy"}
 #: the paper's tasks, in its order (Fig. 4); reach2d is the repository's toy
 PAPER_TASKS = ("door_opening", "button_pressing", "object_manipulation", "object_packing", "bartender")
@@ -107,7 +112,8 @@ def aggregate(results: list[dict]) -> list[dict]:
         successes = sum(sum(bool(s) for s in r["successes"]) for r in runs)
         row = {"task": task, "method": method, "train_seeds": [r.get("train_seed") for r in runs],
                "episodes": episodes, "split": runs[0].get("split"), "runs": runs}
-        for key in ("success_rate", "implicit_objective_rate", "mean_attempts", "repeat_failure_rate"):
+        for key in ("success_rate", "implicit_objective_rate", "mean_attempts", "repeat_failure_rate",
+                    "denoiser_evaluations_per_attempt", "eval_wall_s"):
             row[key], row[key + "_std"] = spread(key)
         row["success_ci95"] = wilson_interval(successes, episodes)
         row["implicit_objective_ci95"] = runs[0].get("implicit_objective_ci95") if len(runs) == 1 else None
@@ -125,7 +131,17 @@ def _write_text(path: Path, text: str) -> None:
 
 
 CSV_FIELDS = ["task", "method", "train_seed", "split", "episodes", "seed", "success_rate", "paper_success",
-              "implicit_objective_rate", "paper_implicit", "mean_attempts", "repeat_failure_rate"]
+              "implicit_objective_rate", "paper_implicit", "mean_attempts", "repeat_failure_rate",
+              "denoiser_evaluations_per_attempt", "eval_wall_s"]
+
+
+def with_eval_times(results: list[dict], timings: dict) -> list[dict]:
+    """Each run's results with ``eval_wall_s``: its evaluation stage's wall seconds in ``timings``
+    (:func:`ccdp.reproduce.stage_times.read_timings`), None where the reproduction did not time it."""
+    def wall(r):
+        entry = timings.get(f"{r['task']}/{r['method']}/seed{r.get('train_seed') or 0}", {}).get("eval")
+        return entry["wall_s"] if entry else None
+    return [{**r, "eval_wall_s": wall(r)} for r in results]
 
 
 def results_csv(results: list[dict]) -> str:
@@ -148,6 +164,10 @@ def _plain(mean, std) -> str:
     return f"{mean:.2f}" + ("" if not std else f" ± {std:.2f}")
 
 
+def _count(value) -> str:
+    return "—" if value is None else f"{value:.0f}"
+
+
 def _interval(ci) -> str:
     return "—" if ci is None else f"{100 * ci[0]:.0f}–{100 * ci[1]:.0f}"
 
@@ -155,7 +175,8 @@ def _interval(ci) -> str:
 def results_markdown(results: list[dict]) -> str:
     rows = aggregate(results)
     lines = ["| task | method | success (ours) | 95 % CI | success (paper) | implicit (ours) | implicit (paper) "
-             "| mean attempts | repeat-failure rate |", "|---|---|---|---|---|---|---|---|---|"]
+             "| mean attempts | repeat-failure rate | ε̂ evals / attempt | eval s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         paper_s, paper_i = paper_value(PAPER_SUCCESS, r), paper_value(PAPER_IMPLICIT, r)
         lines.append(f"| {r['task']} | {METHOD_LABELS.get(r['method'], r['method'])} | "
@@ -164,13 +185,18 @@ def results_markdown(results: list[dict]) -> str:
                      f"{_pct(r['implicit_objective_rate'], r['implicit_objective_rate_std'])} | "
                      f"{'—' if paper_i is None else paper_i} | "
                      f"{_plain(r['mean_attempts'], r['mean_attempts_std'])} | "
-                     f"{r['repeat_failure_rate']:.2f} |")
+                     f"{r['repeat_failure_rate']:.2f} | {_count(r['denoiser_evaluations_per_attempt'])} | "
+                     f"{_count(r['eval_wall_s'])} |")
     seeds = sorted({len(r["train_seeds"]) for r in rows})
     per_run = sorted({r["episodes"] for r in results})
     split = results[0].get("split", "test") if results else "test"
     lines += ["", f"Success and implicit objective in %: mean ± std over {'/'.join(map(str, seeds))} training "
               f"seed(s), {'/'.join(map(str, per_run))} {split}-split episodes per run; the 95 % CI is the "
-              "Wilson interval of all the row's episodes pooled. Paper: Fig. 5 of the CCDP paper."]
+              "Wilson interval of all the row's episodes pooled. Paper: Fig. 5 of the CCDP paper. Cost: composed-ε̂ "
+              "evaluations per attempt (each evaluates every expert of the method's graph; the candidates' ranking "
+              "included) and the evaluation's wall seconds (mean over seeds; with --jobs > 1 tasks run side by side). "
+              "+ K: the baseline with CCDP's candidate chunks (K per attempt, the failure filter, the most likely "
+              "kept); a task whose CCDP draws one chunk at this size has no such row."]
     return "\n".join(lines) + "\n"
 
 
@@ -180,8 +206,10 @@ REPORT_OUTPUTS = ("results.csv", "results.md", "success_rate.png", "implicit_obj
 
 def write_report(results: list[dict], out: str | Path, *, echo: bool = True) -> None:
     """results.csv, results.md and the figures (when matplotlib is installed) into ``out``."""
+    from ccdp.reproduce.stage_times import read_timings
+
     out = Path(out)
-    results = sort_results(results)
+    results = sort_results(with_eval_times(results, read_timings(out / "timings.json")))
     _write_text(out / "results.csv", results_csv(results))
     markdown = results_markdown(results)
     _write_text(out / "results.md", markdown)
