@@ -51,6 +51,61 @@ def test_keeps_the_first_candidate_clear_of_every_failure_else_the_farthest():
     assert likely.choose(chunks, counts, failures, mask, errors).tolist() == [2, 4, 6]
 
 
+def test_backward_coherence_keeps_the_candidate_closest_to_what_the_previous_chunk_planned():
+    """BID's backward criterion: the overlapping waypoints (L - p of them) compared, the nearer ones weigh more."""
+    from ccdp.policy.candidates import backward_coherence
+
+    previous = torch.tensor([[[9.0], [9.0], [1.0], [2.0]]]).expand(3, 4, 1)  # p = 2 executed; planned 1, 2 next
+    chunks = torch.tensor([[[1.0], [2.0], [5.0], [5.0]],    # follows the plan: 0
+                           [[1.0], [3.0], [0.0], [0.0]],    # off by 1 at the second overlapping waypoint: 0.5
+                           [[2.0], [2.0], [0.0], [0.0]]])   # off by 1 at the first: 1
+    errors = backward_coherence(chunks, previous, execute=2, decay=0.5)
+    assert errors.tolist() == [0.0, 0.5, 1.0]
+    coherent = CandidateSelector(3, 1.0, None, Normalizer(1), keep="coherent")
+    counts, mask = torch.tensor([3]), torch.zeros(1, 1, dtype=torch.bool)
+    assert coherent.choose(chunks, counts, torch.zeros(1, 1, 1), mask, errors.flip(0)).tolist() == [2]
+
+
+def bartender_bid_policy():
+    recipe = load_recipe(ROOT / "recipes" / "bartender" / "dp_bid.yaml", overrides=["sampler={type: ddim, steps: 2}"])
+    demos, _ = record_demos("bartender", 2, seed=0, **recipe.horizon.as_dict(), progress=False)
+    env = make_env("bartender")
+    normalizers = Normalizers.fit(demos, recipe.failures["feature"], (env.action_low, env.action_high))
+    return recipe, build_policy(TrainedRun(ROOT, recipe, build_networks(recipe), normalizers), seed=0)
+
+
+def test_the_bid_recipe_keeps_each_scene_s_most_coherent_chunk_alone_or_in_a_batch():
+    """recipes/bartender/dp_bid.yaml: from a scene's second chunk on, the kept chunk is the candidate nearest to the
+    previous chunk's unexecuted waypoints; a scene's chunks do not depend on the batch it is rolled out in."""
+    from ccdp.policy.candidates import backward_coherence
+
+    recipe, policy = bartender_bid_policy()
+    assert recipe.candidates["keep"] == "coherent" and policy.candidates.decay == 0.5
+    chosen = []
+    original = policy.candidates.choose
+
+    def spy(chunks, counts, failures, mask, errors=None):
+        kept = original(chunks, counts, failures, mask, errors)
+        chosen.append((chunks.clone(), kept.clone(), None if errors is None else errors.clone()))
+        return kept
+    policy.candidates.choose = spy
+    from ccdp.evaluate.rollout import make_eval_env
+
+    batch = make_eval_env(recipe, 4, seed=0, split="val").rollout(3, policy, break_when_any_done=False)
+    (first, kept0, errors0), (second, kept1, errors1) = chosen[0], chosen[1]
+    assert kept0.tolist() == [0, 8, 16, 24] and not errors0.any()  # no previous chunk: the first candidate
+    normalize = policy.action_normalizer.normalize
+    previous = normalize(first[kept0]).repeat_interleave(8, 0)
+    expected = backward_coherence(normalize(second), previous, recipe.horizon.execute, 0.5)
+    assert torch.allclose(errors1, expected)
+    assert kept1.tolist() == [8 * b + int(expected[8 * b: 8 * b + 8].argmin()) for b in range(4)]
+    policy.candidates.choose = original
+    policy.reseed(0)
+    alone = make_eval_env(recipe, 1, seed=0, split="val", first_episode=2).rollout(3, policy,
+                                                                                   break_when_any_done=False)
+    assert torch.equal(alone[keys.ACTION_CHUNK][0], batch[keys.ACTION_CHUNK][2])
+
+
 def reach2d_policy(candidates=None):
     overrides = ["sampler={type: ddim, steps: 4}"] + ([f"candidates={candidates}"] if candidates else [])
     recipe = load_recipe(ROOT / "recipes" / "reach2d" / "ccdp.yaml", overrides=overrides)
@@ -118,6 +173,9 @@ def test_the_ranking_prefers_the_chunk_the_expert_finds_likely():
     ("{count: 4, keep: farthest, reject: false}", "candidates.keep", "reject: true"),
     ("{count: 4, keep: best}", "candidates.keep", "one of"),
     ("{count: 4, when: sometimes}", "candidates.when", "one of"), ("{count: 4, reject: 1}", "candidates.reject", "true or false"),
+    # reach2d's chunk is one waypoint, all executed: nothing of the previous chunk to be coherent with
+    ("{count: 4, keep: coherent}", "candidates.keep", "needs horizon.predict > horizon.execute (here 1 and 1)"),
+    ("{count: 4, decay: 0.5}", "candidates.decay", "with keep: first"),
 ])
 def test_a_bad_candidates_section_names_the_key(value, key, words):
     with pytest.raises(RecipeError) as info:

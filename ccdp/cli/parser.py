@@ -156,8 +156,9 @@ def build_parser() -> argparse.ArgumentParser:
                            help="tasks to run (default: the paper's five; reach2d only when named)")
     reproduce.add_argument("--methods", metavar="dp,dp_star,ccdp",
                            help="methods to run: recipe names in recipes/<task>/, e.g. ccdp_paper, ccdp_set "
-                                "(default: dp, dp_candidates, dp_star, dp_star_candidates, ccdp, those the task "
-                                "has; the _candidates ones draw CCDP's K candidate chunks per attempt)")
+                                "(default: dp, dp_candidates, dp_bid, dp_star, dp_star_candidates, ccdp, those "
+                                "the task has; the _candidates ones draw CCDP's K candidate chunks per attempt, "
+                                "dp_bid keeps the most coherent of K)")
     reproduce.add_argument("--seed", default="0", metavar="S", help="seed (default 0)")
     reproduce.add_argument("--train-seeds", metavar="0,1,2", help="training seeds: mean ± std over them")
     reproduce.add_argument("--overwrite", action="store_true",

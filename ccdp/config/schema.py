@@ -48,7 +48,8 @@ SECTIONS: dict[str, dict[str, tuple[Any, Check]]] = {
     "failures": {"feature": ("action", name), "max_failures": (32, integer(1, MAX_SAMPLES)), "delta_z": (0.3, number(above=0))},
     # K chunks per scene, those repeating a failure dropped, one kept (ccdp/candidates.py)
     "candidates": {"count": (ABSENT, integer(1, MAX_SAMPLES)), "reject": (True, boolean),
-                   "keep": ("first", choice("first", "likely", "farthest")), "expert": (ABSENT, name),
+                   "keep": ("first", choice("first", "likely", "farthest", "coherent")), "expert": (ABSENT, name),
+                   "decay": (ABSENT, number(above=0)),  # keep: coherent's weight per overlapping waypoint (BID)
                    "noise_levels": (5, integer(1, MAX_STEPS)), "when": ("after_failure", choice("after_failure", "always")),
                    "delta_z": (ABSENT, number(above=0))},  # the rejection's radius; default: failures.delta_z
     "train": TRAIN,

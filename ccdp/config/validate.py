@@ -146,6 +146,14 @@ def _candidates(spec: Any, out: dict) -> dict:
                           "rank)", key="candidates.reject")
     if section["keep"] == "farthest" and not section["reject"]:
         raise RecipeError("farthest from the failures needs their distances: set reject: true", key="candidates.keep")
+    horizon = out["horizon"]
+    if section["keep"] == "coherent" and horizon["predict"] <= horizon["execute"]:
+        raise RecipeError(f"backward coherence compares a chunk with the previous chunk's unexecuted waypoints: it "
+                          f"needs horizon.predict > horizon.execute (here {horizon['predict']} and "
+                          f"{horizon['execute']})", key="candidates.keep")
+    if "decay" in section and (section["keep"] != "coherent" or section["decay"] > 1):
+        raise RecipeError(f"the weight per overlapping waypoint of keep: coherent, in (0, 1]; got {section['decay']} "
+                          f"with keep: {section['keep']}", key="candidates.decay")
     if (section["keep"] == "likely") != ("expert" in section):
         raise RecipeError("keep: likely ranks by one expert, and only it does: give expert with keep: likely",
                           key="candidates.expert")

@@ -11,7 +11,7 @@ import torch
 from ccdp.composers import compose
 from ccdp.config.schema import Recipe
 from ccdp.errors import CheckpointError
-from ccdp.policy.candidates import GRAPH_EXPERT, CandidateSelector, DenoisingRank
+from ccdp.policy.candidates import COHERENCE_DECAY, GRAPH_EXPERT, CandidateSelector, DenoisingRank
 from ccdp.policy.memory import FailureMemory
 from ccdp.policy.policy import CCDPPolicy
 from ccdp.policy.regions import RegionSelector, num_regions
@@ -60,7 +60,8 @@ def _candidate_selector(run: TrainedRun, schedule, graph) -> CandidateSelector |
         rank = DenoisingRank(expert, schedule.alphas_cumprod, spec["noise_levels"])
     delta_z = spec.get("delta_z", recipe.failures["delta_z"])
     return CandidateSelector(spec["count"], delta_z, feature_of, run.normalizers.key_feature,
-                             keep=spec["keep"], rank=rank, when=spec["when"])
+                             keep=spec["keep"], rank=rank, when=spec["when"],
+                             decay=spec.get("decay", COHERENCE_DECAY))
 
 
 def _region_frequencies(run: TrainedRun) -> torch.Tensor | None:

@@ -22,7 +22,13 @@ composed graph, its corrector included) in one batched call and keeps one of the
     batch-independent, and the term linear in ξ_t, which would favour one side of a mode, cancels). It
     drops the samples that the composed sampler puts between the demonstrated modes;
   - ``farthest``: the one farthest from every recorded failure (a search that spreads its attempts, e.g.
-    presses that cover the area the failures left).
+    presses that cover the area the failures left);
+  - ``coherent``: Bidirectional Decoding's backward coherence (Liu et al., ICLR 2025), a selector from the
+    literature that needs no failure memory: the one closest to what the scene's previous chunk planned for
+    the waypoints it did not execute, Σ_τ decay^τ ‖a_τ − ã_{p+τ}‖² over the L − p overlapping waypoints in
+    the normalized action space (:func:`backward_coherence`; ``decay`` 0.5 by default, BID's). It needs
+    chunks that overlap (L > p); a scene's first chunk keeps the first candidate. BID's forward contrast
+    (against a weaker policy's samples) is not implemented.
 * When every candidate repeats a failure, the one farthest from the memory is kept.
 * ``when: after_failure`` (default) draws K only for scenes that have recorded a failure (the others draw
   one chunk, as without candidates); ``when: always`` for every chunk.
@@ -49,7 +55,17 @@ from ccdp.experts import Normalizer
 
 RANK_NOISE_SEED = 12345  # the fixed stream of the ranking's ξ_t
 WHEN = ("after_failure", "always")
-KEEP = ("first", "likely", "farthest")
+KEEP = ("first", "likely", "farthest", "coherent")
+#: keep: coherent's default weight per overlapping waypoint (BID's)
+COHERENCE_DECAY = 0.5
+
+
+def backward_coherence(chunks: torch.Tensor, previous: torch.Tensor, execute: int, decay: float) -> torch.Tensor:
+    """BID's backward criterion [R] (lower = more coherent): Σ_τ decay^τ ‖chunks[:, τ] − previous[:, execute + τ]‖²
+    over τ < L − ``execute``, for chunks [R, L, d_a] and the previous chunks [R, L, d_a] of their scenes."""
+    overlap = chunks.shape[1] - int(execute)
+    weights = float(decay) ** torch.arange(overlap, dtype=chunks.dtype, device=chunks.device)
+    return ((chunks[:, :overlap] - previous[:, execute:]).square().sum(-1) * weights).sum(-1)
 
 
 class DenoisingRank(nn.Module):
@@ -101,14 +117,16 @@ class CandidateSelector(nn.Module):
         feature_of: chunks [M, L, d_a] (env units) -> key features [M, d_z] (raw units, as the memory holds
             them); None: no rejection.
         feature_normalizer: the run's key-feature normalizer (the units of ``delta_z``).
-        keep: ``first``, ``likely`` (needs ``rank``) or ``farthest`` (needs ``feature_of``).
+        keep: ``first``, ``likely`` (needs ``rank``), ``farthest`` (needs ``feature_of``) or ``coherent``
+            (:meth:`choose` takes each candidate's :func:`backward_coherence` as its ``errors``).
+        decay: ``coherent``'s weight per overlapping waypoint.
         rank: the :class:`DenoisingRank` of ``keep="likely"``.
         when: ``after_failure`` or ``always``.
     """
 
     def __init__(self, count: int, delta_z: float, feature_of: Callable[[torch.Tensor], torch.Tensor] | None,
                  feature_normalizer: Normalizer, keep: str = "first", rank: DenoisingRank | None = None,
-                 when: str = "after_failure"):
+                 when: str = "after_failure", decay: float = COHERENCE_DECAY):
         super().__init__()
         if count < 1:
             raise ValueError(f"count must be at least 1, got {count}")
@@ -120,6 +138,7 @@ class CandidateSelector(nn.Module):
         self.feature_of = feature_of
         self.feature_normalizer = feature_normalizer
         self.rank = rank
+        self.decay = float(decay)
         self.last_all_repeat: torch.Tensor | None = None  # bool [scenes]: every candidate repeated a failure
 
     def counts(self, mask: torch.Tensor) -> torch.Tensor:
@@ -145,7 +164,7 @@ class CandidateSelector(nn.Module):
 
         Scene b's candidates are the ``counts[b]`` contiguous rows from ``counts[:b].sum()``; ``failures``
         [scenes, M, d_z] and ``mask`` [scenes, M] are its memory (raw key features); ``errors`` [R], the
-        ranking's denoising errors (``keep="likely"``).
+        ranking's denoising errors (``keep="likely"``) or backward coherence (``keep="coherent"``).
         """
         scene = torch.repeat_interleave(torch.arange(counts.numel(), device=counts.device), counts)
         nearest = self.nearest_failure(chunks, scene, failures, mask)
@@ -154,7 +173,7 @@ class CandidateSelector(nn.Module):
         valid = slot < counts.unsqueeze(1)  # [scenes, K_max]
         rows = torch.minimum(start.unsqueeze(1) + slot, torch.as_tensor(chunks.shape[0] - 1))
         allowed = (nearest[rows] >= self.delta_z) & valid
-        if self.keep == "likely":
+        if self.keep in ("likely", "coherent"):
             preference = -errors[rows]
         elif self.keep == "farthest":
             preference = nearest[rows]

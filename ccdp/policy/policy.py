@@ -54,7 +54,7 @@ from ccdp.diffusion import Sampler
 from ccdp.experts import Normalizer
 from ccdp.policy.memory import FailureMemory
 from ccdp.policy.regions import RegionSelector
-from ccdp.policy.candidates import CandidateSelector
+from ccdp.policy.candidates import CandidateSelector, backward_coherence
 
 
 class CCDPPolicy(TensorDictModuleBase):
@@ -93,6 +93,7 @@ class CCDPPolicy(TensorDictModuleBase):
         self.seed = int(seed)
         self.generator = torch.Generator(device=self.device).manual_seed(self.seed)
         self._episode_generators: dict[int, torch.Generator] = {}
+        self._previous_chunks: dict[int, torch.Tensor] = {}  # keep: coherent: each scene's last chunk (normalized)
         wanted = [k for k in eps.in_keys if k not in (keys.NOISY_ACTION, keys.TIMESTEP, keys.REGION)]
         if selector is not None or candidates is not None:
             wanted += [k for k in (keys.FAILURE_FEATURES, keys.FAILURE_MASK) if k not in wanted]
@@ -117,6 +118,7 @@ class CCDPPolicy(TensorDictModuleBase):
     def reset(self) -> None:
         """Start a new episode: drop the queued waypoints and forget every recorded failure."""
         self._queue, self._last = [], None
+        self._previous_chunks.clear()
         if self.memory is not None:
             self.memory.clear()
 
@@ -141,6 +143,25 @@ class CCDPPolicy(TensorDictModuleBase):
             self._queue = list(self._last[keys.ACTION].unbind(-2))
         action = self._queue.pop(0)
         return action[0] if unbatched else action
+
+    def _scene_ids(self, episodes: torch.Tensor | None, n: int) -> list[int]:
+        """Each row's key in the per-scene state: its episode id, else its row."""
+        return list(range(n)) if episodes is None else episodes.reshape(-1).tolist()
+
+    def _coherence(self, chunk: torch.Tensor, rows: torch.Tensor, episodes, n: int) -> torch.Tensor:
+        """[R]: each candidate's backward coherence with its scene's previous chunk (0 for a scene's first)."""
+        normalized = self.action_normalizer.normalize(chunk)
+        previous = [self._previous_chunks.get(e) for e in self._scene_ids(episodes, n)]
+        has = torch.tensor([p is not None for p in previous], device=chunk.device)
+        stacked = torch.stack([normalized[0] * 0 if p is None else p for p in previous])
+        rows_previous, rows_have = stacked[rows], has[rows]
+        errors = backward_coherence(normalized, rows_previous, self.execute, self.candidates.decay)
+        return torch.where(rows_have, errors, torch.zeros_like(errors))
+
+    def _remember_chunks(self, kept: torch.Tensor, episodes, n: int) -> None:
+        """The chunks kept this step, by scene: the next step's coherence compares against them."""
+        normalized = self.action_normalizer.normalize(kept)
+        self._previous_chunks = {e: normalized[i] for i, e in enumerate(self._scene_ids(episodes, n))}
 
     def _check_observation(self, observation) -> None:
         needed = [k for k in self.in_keys if k not in (keys.FAILURE_FEATURES, keys.FAILURE_MASK)]
@@ -207,6 +228,7 @@ class CCDPPolicy(TensorDictModuleBase):
         self.seed = int(seed)
         self.generator.manual_seed(self.seed)
         self._episode_generators.clear()
+        self._previous_chunks.clear()
 
     def generators(self, episodes: torch.Tensor | None) -> torch.Generator | list[torch.Generator]:
         """One generator per row, keyed by episode id (kept while the episode goes on), or the shared one."""
@@ -229,7 +251,8 @@ class CCDPPolicy(TensorDictModuleBase):
         present = td.keys(include_nested=True)
         work = TensorDict({k: td.get(k).reshape(n, *td.get(k).shape[len(batch):]) for k in self.in_keys
                            if k in present}, batch_size=[n]).to(self.device)
-        generator = self.generators(td.get(keys.EPISODE) if keys.EPISODE in present else None)
+        episodes = td.get(keys.EPISODE) if keys.EPISODE in present else None
+        generator = self.generators(episodes)
         if self.selector is not None:
             region = self.selector(work, generator=generator)
             work[keys.REGION] = region
@@ -255,7 +278,11 @@ class CCDPPolicy(TensorDictModuleBase):
                 if contested.any():
                     errors[contested] = rank(sampled[contested], self.action_normalizer.normalize(chunk[contested]))
                 evaluations = evaluations + torch.where(counts > 1, counts * rank.evaluations, 0)
+            if self.candidates.keep == "coherent":
+                errors = self._coherence(chunk, rows, episodes, n)
             kept = self.candidates.choose(chunk, counts, work[keys.FAILURE_FEATURES], work[keys.FAILURE_MASK], errors)
+            if self.candidates.keep == "coherent":
+                self._remember_chunks(chunk[kept], episodes, n)
             chunk, nonfinite, clipped = chunk[kept], nonfinite[kept], clipped[kept]
         chunk = chunk.reshape(*batch, *chunk.shape[1:])
         td[keys.ACTION_CHUNK] = chunk

@@ -31,9 +31,11 @@ from ccdp.evaluate.metrics import wilson_interval
 from ccdp.util.files import atomic_write
 
 #: the methods of a reproduction, in the tables' order: each baseline, then the same at CCDP's candidate count K
-#: (K chunks per attempt, the failure filter, the most likely kept: the compute-matched rows), then CCDP
-METHODS = ("dp", "dp_candidates", "dp_star", "dp_star_candidates", "ccdp")
-METHOD_LABELS = {"dp": "DP", "dp_candidates": "DP + K", "dp_star": "DP*", "dp_star_candidates": "DP* + K",
+#: (K chunks per attempt, the failure filter, the most likely kept: the compute-matched rows), DP with Bidirectional
+#: Decoding's selector (K chunks, no failure memory; where chunks overlap), then CCDP
+METHODS = ("dp", "dp_candidates", "dp_bid", "dp_star", "dp_star_candidates", "ccdp")
+METHOD_LABELS = {"dp": "DP", "dp_candidates": "DP + K", "dp_bid": "DP + BID", "dp_star": "DP*",
+                 "dp_star_candidates": "DP* + K",
                  "ccdp": "CCDP", "ccdp_paper": "CCDP (paper)",
                  "ccdp_set": "CCDP-set", "ccdp_energy": "CCDP-energy"}
 #: the paper's tasks, in its order (Fig. 4); reach2d is the repository's toy
