@@ -12,7 +12,8 @@ Noise streams. When the tensordict carries the env's episode ids
 (``keys.EPISODE``), every episode draws its sampling noise and region picks
 from its own generator, seeded from (policy seed, episode id) and advanced
 only by that episode's own decisions: a scene's actions do not depend on the
-batch it is evaluated in. Without episode ids, one generator serves the batch.
+batch it is evaluated in. Without episode ids, one generator serves the batch. The chunk a
+scene kept last (for ``candidates.keep: coherent``) is kept the same way, by episode id (else by row).
 
 Devices. The policy's generators live on its device (``policy.to("cuda")`` moves them: the
 shared one is reseeded there, the per-episode ones are made anew on it), so CUDA sampling draws
@@ -153,7 +154,8 @@ class CCDPPolicy(TensorDictModuleBase):
         normalized = self.action_normalizer.normalize(chunk)
         previous = [self._previous_chunks.get(e) for e in self._scene_ids(episodes, n)]
         has = torch.tensor([p is not None for p in previous], device=chunk.device)
-        stacked = torch.stack([normalized[0] * 0 if p is None else p for p in previous])
+        blank = torch.zeros_like(normalized[0])
+        stacked = torch.stack([blank if p is None else p for p in previous])
         rows_previous, rows_have = stacked[rows], has[rows]
         errors = backward_coherence(normalized, rows_previous, self.execute, self.candidates.decay)
         return torch.where(rows_have, errors, torch.zeros_like(errors))
