@@ -149,11 +149,11 @@ class CCDPPolicy(TensorDictModuleBase):
         """Each row's key in the per-scene state: its episode id, else its row."""
         return list(range(n)) if episodes is None else episodes.reshape(-1).tolist()
 
-    def _coherence(self, chunk: torch.Tensor, rows: torch.Tensor, episodes, n: int) -> torch.Tensor:
-        """[R]: each candidate's backward coherence with its scene's previous chunk (0 for a scene's first)."""
-        normalized = self.action_normalizer.normalize(chunk)
+    def _coherence(self, normalized: torch.Tensor, rows: torch.Tensor, episodes, n: int) -> torch.Tensor:
+        """[R]: each normalized candidate's backward coherence with its scene's previous chunk (0 for a scene's
+        first)."""
         previous = [self._previous_chunks.get(e) for e in self._scene_ids(episodes, n)]
-        has = torch.tensor([p is not None for p in previous], device=chunk.device)
+        has = torch.tensor([p is not None for p in previous], device=normalized.device)
         blank = torch.zeros_like(normalized[0])
         stacked = torch.stack([blank if p is None else p for p in previous])
         rows_previous, rows_have = stacked[rows], has[rows]
@@ -161,9 +161,8 @@ class CCDPPolicy(TensorDictModuleBase):
         return torch.where(rows_have, errors, torch.zeros_like(errors))
 
     def _remember_chunks(self, kept: torch.Tensor, episodes, n: int) -> None:
-        """The chunks kept this step, by scene: the next step's coherence compares against them."""
-        normalized = self.action_normalizer.normalize(kept)
-        self._previous_chunks = {e: normalized[i] for i, e in enumerate(self._scene_ids(episodes, n))}
+        """The normalized chunks kept this step, by scene: the next step's coherence compares against them."""
+        self._previous_chunks = {e: kept[i] for i, e in enumerate(self._scene_ids(episodes, n))}
 
     def _check_observation(self, observation) -> None:
         needed = [k for k in self.in_keys if k not in (keys.FAILURE_FEATURES, keys.FAILURE_MASK)]
@@ -270,9 +269,10 @@ class CCDPPolicy(TensorDictModuleBase):
         chunk = self.action_normalizer.unnormalize(normalized)
         chunk = torch.maximum(torch.minimum(chunk, self.action_high), self.action_low)
         nonfinite, clipped = self.sampler.last_nonfinite, self.sampler.last_clipped_steps
-        evaluations = torch.full((n,), self.sampler.last_evaluations, dtype=torch.long, device=chunk.device)
+        per_sample = self.sampler.last_evaluations  # each drawn chunk's ε̂ evaluations
+        evaluations = (torch.full((n,), per_sample, dtype=torch.long, device=chunk.device) if counts is None
+                       else counts * per_sample)
         if counts is not None:
-            evaluations = counts * self.sampler.last_evaluations
             rank, errors = self.candidates.rank, None
             if rank is not None:  # only the rows of scenes that drew several candidates need a likelihood
                 contested = (counts > 1)[rows]
@@ -280,11 +280,13 @@ class CCDPPolicy(TensorDictModuleBase):
                 if contested.any():
                     errors[contested] = rank(sampled[contested], self.action_normalizer.normalize(chunk[contested]))
                 evaluations = evaluations + torch.where(counts > 1, counts * rank.evaluations, 0)
-            if self.candidates.keep == "coherent":
-                errors = self._coherence(chunk, rows, episodes, n)
+            coherent = self.candidates.keep == "coherent"
+            if coherent:
+                normalized = self.action_normalizer.normalize(chunk)  # of the clipped chunks, as executed
+                errors = self._coherence(normalized, rows, episodes, n)
             kept = self.candidates.choose(chunk, counts, work[keys.FAILURE_FEATURES], work[keys.FAILURE_MASK], errors)
-            if self.candidates.keep == "coherent":
-                self._remember_chunks(chunk[kept], episodes, n)
+            if coherent:
+                self._remember_chunks(normalized[kept], episodes, n)
             chunk, nonfinite, clipped = chunk[kept], nonfinite[kept], clipped[kept]
         chunk = chunk.reshape(*batch, *chunk.shape[1:])
         td[keys.ACTION_CHUNK] = chunk

@@ -86,8 +86,9 @@ MATCHED_SUFFIX = "_candidates"
 
 
 def default_methods(recipes: Path, task: str) -> list[str]:
-    """The methods of :data:`METHODS` the task has a recipe for: DP, DP* and CCDP, and the compute-matched
-    ``dp_candidates`` / ``dp_star_candidates`` where its CCDP draws candidate chunks."""
+    """The methods of :data:`METHODS` the task has a recipe for: DP, DP* and CCDP, the compute-matched
+    ``dp_candidates`` / ``dp_star_candidates`` where its CCDP draws candidate chunks, and ``dp_bid`` where its
+    chunks overlap."""
     return [m for m in METHODS if (recipes / task / f"{m}.yaml").is_file()]
 
 

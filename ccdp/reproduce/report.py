@@ -1,4 +1,5 @@
-"""The report of a reproduction, from its results JSON files alone: ``results.csv``, ``results.md`` and figures.
+"""The report of a reproduction, from its results JSON files (and, for the evaluation's wall seconds, its
+``timings.json``): ``results.csv``, ``results.md`` and figures.
 
 ``write_report(results, OUT)`` (``results``: the results dicts of the runs, e.g. :func:`load_results`)
 writes, atomically (a temporary file, then a rename):
@@ -9,9 +10,9 @@ writes, atomically (a temporary file, then a rename):
   composed-ε̂ evaluations per attempt (from the rollout) and the evaluation stage's wall seconds (from
   ``OUT/timings.json``, where the reproduction timed it);
 - ``success_rate.png`` / ``implicit_objective.png``: the paper's Fig. 4 layout — grouped bars per task,
-  DP / DP* / CCDP, the paper's bar (hatched, light) beside ours (solid); the error bar of a success bar is
-  the Wilson interval of the pooled episodes, that of an implicit-objective bar the run's own Wilson
-  interval (one training seed) or ± std over the seeds (the JSON has the rate and its interval per run,
+  every method (DP, the compute-matched rows, DP*, CCDP), the paper's bar (hatched, light) beside ours
+  (solid); the error bar of a success bar is the Wilson interval of the pooled episodes, that of an
+  implicit-objective bar the run's own Wilson interval (one training seed) or ± std over the seeds (the JSON has the rate and its interval per run,
   not the counts to pool);
 - ``success_by_attempt.png``: per task a panel, the cumulative success after k attempts of every method,
   pooled over the runs' episodes (from each run's per-episode ``attempts`` and ``successes``), with the
