@@ -182,7 +182,7 @@ def roll_out_frames(run_or_path, sink: Callable[[np.ndarray], None], *, split: s
     max_steps = recipe.plan.evaluation.max_steps
     env = make_eval_env(recipe, 1, seed=seed, split=split, first_episode=int(episode))
     base = env.base_env
-    base.frame_every = max(1, round(1.0 / (float(fps) * base.models[0].opt.timestep)))
+    base.frame_every = base.frame_interval(fps)
     hold = max(1, round(HOLD_SECONDS * fps))
     started = [False]
 

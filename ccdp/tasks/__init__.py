@@ -2,6 +2,7 @@
 
 from ccdp.tasks.base import Demonstration, Outcome, TaskEnv
 from ccdp.tasks.demonstrator import ScriptedDemonstrator
+from ccdp.tasks.gym_task import GymTask
 from ccdp.tasks.registry import TaskInfo, make_env, register_task, registered_tasks, task_class, task_info
 
 # registers the built-in tasks
@@ -9,6 +10,6 @@ from ccdp.tasks import (bartender, button_pressing, door_opening, object_manipul
                         object_packing, reach2d)
 
 __all__ = [
-    "Demonstration", "Outcome", "TaskEnv", "ScriptedDemonstrator", "TaskInfo",
+    "Demonstration", "GymTask", "Outcome", "TaskEnv", "ScriptedDemonstrator", "TaskInfo",
     "make_env", "register_task", "registered_tasks", "task_class", "task_info",
 ]

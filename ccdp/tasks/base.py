@@ -147,14 +147,12 @@ class TaskEnv(EnvBase):
         self.split = split
         self.first_episode = int(first_episode)
 
-        base_model = mujoco.MjModel.from_xml_path(str(ASSETS / self.asset))
-        self.models = [_copy_model(base_model) for _ in range(batch_size)]
-        self.datas = [mujoco.MjData(m) for m in self.models]
+        self.models, self.datas = self._make_scenes(batch_size)
         self.scenarios: list[Any] = [None] * batch_size
         # Videos: a frame hook, called with a scene index every ``frame_every`` physics substeps of that scene
         # and once after every kinematic move; None (the default) costs one attribute check per physics call.
         self.frame_hook: Callable[[int], None] | None = None
-        self.frame_every = max(1, round(1.0 / (FRAME_RATE * base_model.opt.timestep)))
+        self.frame_every = self.frame_interval(FRAME_RATE)
         self._frame_phase = np.zeros(batch_size, dtype=np.int64)  # substeps since the last frame, per scene
         self.scenario_log: dict[int, Any] = {}
         self.episodes = np.zeros(batch_size, dtype=np.int64)  # the episode each scene is in
@@ -167,6 +165,24 @@ class TaskEnv(EnvBase):
         self._set_seed(seed)
 
     # ------------------------------------------------------------------ hooks
+    def _make_scenes(self, batch_size: int) -> tuple[list, list]:
+        """One ``MjModel`` and one ``MjData`` per scene, from the task's MJCF asset. A task whose scenes come
+        from elsewhere (a gymnasium env: :class:`ccdp.tasks.gym_task.GymTask`) overrides this."""
+        base_model = mujoco.MjModel.from_xml_path(str(ASSETS / self.asset))
+        models = [_copy_model(base_model) for _ in range(batch_size)]
+        return models, [mujoco.MjData(m) for m in models]
+
+    def frame_interval(self, fps: float) -> int:
+        """Physics substeps between two video frames at ``fps`` frames per simulated second."""
+        return max(1, round(1.0 / (float(fps) * self.models[0].opt.timestep)))
+
+    def _reset_scene(self, i: int, scenario: Any) -> None:
+        """Start scene ``i``'s episode in ``scenario``: fresh physics, the scenario written, derived quantities
+        computed."""
+        mujoco.mj_resetData(self.models[i], self.datas[i])
+        self.apply_scenario(i, scenario)
+        mujoco.mj_forward(self.models[i], self.datas[i])
+
     def configure(self, **task_args: Any) -> None:
         """Task-specific keyword arguments (``task_args`` of a recipe)."""
         if task_args:
@@ -322,13 +338,11 @@ class TaskEnv(EnvBase):
             self.rngs[i] = np.random.default_rng(scenario_seed(self.name, self.split, self.seed, episode))
             self.scenarios[i] = self.sample_scenario(self.rngs[i])
             self.scenario_log[episode] = self.scenarios[i]
-            mujoco.mj_resetData(self.models[i], self.datas[i])
             hook, self.frame_hook = self.frame_hook, None  # no frames of a scene half set up
             try:
-                self.apply_scenario(i, self.scenarios[i])
+                self._reset_scene(i, self.scenarios[i])
             finally:
                 self.frame_hook = hook
-            mujoco.mj_forward(self.models[i], self.datas[i])
             self.frame(i)  # the scene as the episode starts
             self._attempts[i] = 0
             self._subgoals[i] = 0
