@@ -13,6 +13,8 @@ import sys
 from pathlib import Path
 
 import pytest
+
+import shipped
 import torch
 from tensordict import TensorDict
 
@@ -147,8 +149,7 @@ def test_dp_star_selector_uses_mode_labels():
     assert grid.condition_shapes()["region"] == (6,)
 
 
-@pytest.mark.parametrize("path", sorted(p for p in (HERE.parent / "recipes").glob("*/*.yaml") if not p.name.startswith("_")),
-                         ids=lambda p: f"{p.parent.name}/{p.stem}")
+@pytest.mark.parametrize("path", shipped.method_recipes())
 @pytest.mark.parametrize("quick", [False, True], ids=["full", "quick"])
 def test_shipped_recipes_are_valid(path, quick):
     recipe = load_recipe(path, quick=quick)

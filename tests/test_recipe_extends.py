@@ -6,6 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+
+import shipped
 import yaml
 from test_recipe import cli, expected_key
 
@@ -14,7 +16,7 @@ from ccdp.errors import RecipeError
 
 HERE = Path(__file__).resolve().parent
 RECIPES = HERE.parent / "recipes"
-METHOD_FILES = sorted(p for p in RECIPES.glob("*/*.yaml") if not p.name.startswith("_"))
+METHOD_FILES = shipped.method_recipes(params=False)
 
 BASE = """\
 task: reach2d
@@ -256,14 +258,15 @@ def test_recipe_check_reports_a_cycle_in_one_line():
 
 
 def test_every_task_has_one_base_and_every_method_extends():
-    tasks = sorted(p.parent.name for p in RECIPES.glob("*/ccdp.yaml"))
-    assert tasks and all((RECIPES / t / "_base.yaml").is_file() for t in tasks)
-    assert sorted(p.parent.name for p in RECIPES.glob("*/_*.yaml")) == tasks  # one base per task
+    tasks = sorted(p.name for p in shipped.task_folders())
+    assert tasks and all((RECIPES / t / "_base.yaml").is_file() and (RECIPES / t / "ccdp.yaml").is_file()
+                         for t in tasks)
+    assert sorted(p.parent.name for p in RECIPES.glob("*/_*.yaml") if p.parent.name in tasks) == tasks
     for path in METHOD_FILES:
         assert "extends" in yaml.safe_load(path.read_text()), path
 
 
-@pytest.mark.parametrize("path", METHOD_FILES, ids=lambda p: f"{p.parent.name}/{p.stem}")
+@pytest.mark.parametrize("path", shipped.method_recipes())
 def test_shipped_method_recipes_load_with_and_without_quick(path):
     for quick in (False, True):
         recipe = load_recipe(path, quick=quick)

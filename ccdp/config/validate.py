@@ -89,11 +89,16 @@ def _import_plugins(plugins: Any) -> list[str]:
 
 
 def _task_info(task: str):
+    from ccdp.errors import CCDPError
     from ccdp.tasks import registered_tasks, task_info
+    from ccdp.tasks.registry import OPTIONAL_TASKS
 
-    if task not in registered_tasks():
+    if task not in registered_tasks() and task not in OPTIONAL_TASKS:
         raise RecipeError(f"unknown task {task!r} (registered: {', '.join(registered_tasks())})", key="task")
-    return task_info(task)
+    try:
+        return task_info(task)
+    except CCDPError as error:  # an optional task whose extra is not installed
+        raise RecipeError(str(error), key="task") from None
 
 
 def _task_args(spec: Any, info) -> dict:

@@ -11,7 +11,8 @@ effective press radius (``ccdp.tasks.button_pressing``: ``AREA_LOW``, ``AREA_HIG
 - ``random search``: E_b[1 − (1 − A(b))^k], A(b) the share of the square a press finds b from
   (uniform presses that ignore their failures: DP's expected curve).
 
-Other tasks: no curve (an empty dict). The geometry (:func:`grid_points`, :func:`disc_square_area`,
+Meta-World tasks (``metaworld_*``): :func:`goal_box_curves` over the task's goal range and success radius
+(the exact avoidance target and a uniform random searcher). Other tasks: no curve (an empty dict). The geometry (:func:`grid_points`, :func:`disc_square_area`,
 :func:`lloyd`, :func:`minimax_refine`, :func:`cover_matrix`, :func:`greedy_order`) is numpy only;
 ``benchmarks/studies/ideal_button_search.py`` tabulates it at other sizes and budgets.
 """
@@ -131,8 +132,52 @@ def button_pressing_curves(budget: int, samples: int = 120, restarts: int = 2, i
     return {"ideal search": best, "random search": random}
 
 
+@functools.lru_cache(maxsize=16)
+def goal_box_curves(low: tuple[float, ...], high: tuple[float, ...], radius: float, budget: int,
+                    trials: int = 2000, pool: int = 20000, draws: int = 256, seed: int = 0
+                    ) -> dict[str, tuple[float, ...]]:
+    """A hidden goal uniform in a box, found by an attempt that ends within ``radius`` of it (Meta-World).
+
+    ``exact avoidance``: the exact avoidance target — each attempt goes to a demonstrated goal drawn uniformly
+    (``pool`` goals of the same uniform law), redrawn while it lies within ``radius`` of a failed attempt's end
+    (where the hidden goal is known not to be; up to ``draws`` draws, then the first); ``random search``:
+    demonstrated goals drawn uniformly, failures ignored (DP's ideal). Monte Carlo over ``trials`` hidden goals.
+    """
+    rng = np.random.default_rng(seed)
+    low_, high_ = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
+    goals = rng.uniform(low_, high_, (trials, len(low_)))
+    demos = rng.uniform(low_, high_, (pool, len(low_)))
+    r2 = float(radius) ** 2
+    exact = np.zeros(budget)
+    random = np.zeros(budget)
+    for goal in goals:
+        failed: list[np.ndarray] = []
+        for k in range(budget):
+            candidates = demos[rng.integers(pool, size=draws)]
+            if failed:
+                free = (squared_distances(candidates, np.asarray(failed)) > r2).all(axis=1)
+                pick = candidates[int(np.argmax(free))] if free.any() else candidates[0]
+            else:
+                pick = candidates[0]
+            if np.sum((pick - goal) ** 2) <= r2:
+                exact[k:] += 1
+                break
+            failed.append(pick)
+        hits = np.flatnonzero(np.sum((demos[rng.integers(pool, size=budget)] - goal) ** 2, axis=1) <= r2)
+        if hits.size:
+            random[hits[0]:] += 1
+    return {"exact avoidance": tuple(exact / trials), "random search": tuple(random / trials)}
+
+
 def ideal_curves(task: str, budget: int) -> dict[str, tuple[float, ...]]:
     """Reference cumulative-success curves (k = 1 … budget) of ``task``; empty where none is known."""
     if task == "button_pressing":
         return button_pressing_curves(int(budget))
+    if task.startswith("metaworld_"):
+        from ccdp.tasks import task_class
+
+        cls = task_class(task)
+        low, high = cls.goal_range()
+        dims = list(cls.goal_dims)
+        return goal_box_curves(tuple(low[dims]), tuple(high[dims]), float(cls.success_radius), int(budget))
     return {}

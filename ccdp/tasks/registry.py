@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib
 from typing import Callable
 
 from ccdp.errors import CCDPError
@@ -24,7 +25,21 @@ def registered_tasks() -> list[str]:
     return sorted(_TASKS)
 
 
+# Tasks of an optional extra: name -> (the module that registers it, the extra's install hint)
+OPTIONAL_TASKS = {
+    name: ("ccdp.tasks.metaworld", "the metaworld extra (README, \"Meta-World\")")
+    for name in ("metaworld_reach", "metaworld_push", "metaworld_pick_place")
+}
+
+
 def task_class(name: str) -> type:
+    if name not in _TASKS and name in OPTIONAL_TASKS:
+        module, extra = OPTIONAL_TASKS[name]
+        try:
+            importlib.import_module(module)
+        except ImportError as err:
+            missing = (err.name or str(err)).split(".")[0]
+            raise CCDPError(f"task '{name}' needs {extra}: module '{missing}' is not installed") from None
     if name not in _TASKS:
         raise CCDPError(f"unknown task '{name}' (known: {', '.join(registered_tasks())})")
     return _TASKS[name]

@@ -1,0 +1,274 @@
+r"""Meta-World v3 tasks with the goal hidden, as ccdp tasks (the optional ``metaworld`` extra).
+
+Each task is one Meta-World v3 env (``metaworld.env_dict.ALL_V3_ENVIRONMENTS``) run through
+:class:`ccdp.tasks.gym_task.GymTask`; Meta-World's XMLs, rewards, success functions and scripted experts are
+used as shipped (the one mend for MuJoCo 4 is :mod:`ccdp.tasks.metaworld.compat`).
+
+- **Scenario.** Meta-World's own random vector (object position and goal), drawn uniformly from the env's
+  ``_random_reset_space`` under its own constraint (object and goal at least 0.15 apart in the plane), and set
+  with ``env.set_task`` as Meta-World's benchmarks do. The goal is hidden: the task is *partially observable*,
+  so Meta-World zeroes it in the 39-d observation, as ML1 does.
+- **Action.** A chunk of ``L`` end-effector waypoints (x, y, z, gripper). Each is tracked for
+  ``steps_per_waypoint`` env steps by Meta-World's own controller: ``metaworld.policies.policy.move`` (gain
+  10, as its scripted experts) gives the mocap displacement, the gripper command is the waypoint's fourth entry.
+- **Attempt.** One chunk (``L · steps_per_waypoint`` env steps). It succeeds when ``info["success"]`` is
+  raised at any env step. The next attempt starts where the last one ended: no reset, and a pushed object
+  stays where it went.
+- **Demonstrations.** Meta-World's scripted expert, given the true goal (privileged), run ahead on the scene's
+  own physics (the state is saved and restored): the hand position at the end of each waypoint's
+  ``steps_per_waypoint`` steps and the expert's gripper command become the chunk. ``detour`` (a
+  demonstration-only task argument): with this probability the episode first runs the expert, unrecorded,
+  toward a decoy goal from the goal range, so that the demonstrations also start where a failed attempt
+  leaves the robot and the object.
+- **Key feature.** ``final_state``: where the attempt ended (the hand for reach, the object otherwise).
+  ``predict_final_state``: the chunk's last waypoint (tested against the physics).
+- **DP\*.** Mode labels: the cell of a grid over the goal range (``goal_bins``) that holds the true goal.
+"""
+
+from __future__ import annotations
+
+import pickle
+from typing import Any, ClassVar
+
+import mujoco
+import numpy as np
+
+from ccdp.tasks.base import Demonstration
+from ccdp.tasks.gym_task import GymTask
+from ccdp.tasks.metaworld import compat
+from ccdp.tasks.registry import register_task
+
+compat.apply()
+
+import metaworld  # noqa: E402  (after the mend)
+from metaworld import policies  # noqa: E402
+from metaworld.env_dict import ALL_V3_ENVIRONMENTS  # noqa: E402
+from metaworld.policies.policy import move  # noqa: E402
+
+GAIN = 30.0  # the waypoint tracker's P gain (Meta-World's experts use 10 toward targets they recompute each step)
+MIN_OBJECT_GOAL = 0.15  # Meta-World's reset_model: object and goal at least this far apart in the plane
+_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+class MetaWorldTask(GymTask):
+    """One Meta-World v3 env with its goal hidden (see the module docstring)."""
+
+    env_name: ClassVar[str]
+    expert: ClassVar[str]  # the scripted policy's class in metaworld.policies
+    feature_source: ClassVar[str] = "object"  # "hand" or "object": where an attempt's end is read
+    success_radius: ClassVar[float]  # Meta-World's success threshold (for the ideal search)
+    goal_bins: ClassVar[tuple[int, int, int]]
+    goal_dims: ClassVar[tuple[int, ...]] = (0, 1, 2)  # the goal coordinates a scenario varies
+
+    obs_dim = 39
+    action_dim = 4
+    final_state_dim = 3
+    action_low = (-0.5, 0.40, 0.05, -1.0)  # Meta-World's hand space (hand_low / hand_high) and gripper
+    action_high = (0.5, 1.0, 0.5, 1.0)
+    default_history = 0
+    default_predict = 8
+    default_execute = 8
+    steps_per_waypoint = 10
+    default_budget = 10
+    demo_args = {"detour": 0.5}
+
+    def configure(self, detour: float = 0.0) -> None:
+        if not 0.0 <= float(detour) <= 1.0:
+            raise ValueError(f"detour must lie in [0, 1], got {detour}")
+        self.detour = float(detour)
+
+    # ------------------------------------------------------------ the env and its scenarios
+    def make_gym_env(self):
+        env = ALL_V3_ENVIRONMENTS[self.env_name]()
+        env.max_path_length = 10**9  # attempts follow one another without a reset (Meta-World truncates at 500)
+        return env
+
+    @classmethod
+    def reset_space(cls) -> tuple[np.ndarray, np.ndarray]:
+        """Meta-World's range of the random vector (object position, then goal)."""
+        space = _probe(cls.env_name)._random_reset_space
+        return np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
+
+    @classmethod
+    def goal_range(cls) -> tuple[np.ndarray, np.ndarray]:
+        low, high = cls.reset_space()
+        return low[3:], high[3:]
+
+    def sample_scenario(self, rng: np.random.Generator) -> dict:
+        return self.draw_scenario(rng)
+
+    @classmethod
+    def draw_scenario(cls, rng: np.random.Generator) -> dict:
+        """Meta-World's random vector, uniform in its range, under its object-goal constraint."""
+        low, high = cls.reset_space()
+        while True:
+            vec = rng.uniform(low, high)
+            if np.linalg.norm(vec[:2] - vec[3:5]) >= MIN_OBJECT_GOAL:
+                return {"object": vec[:3], "goal": vec[3:]}
+
+    def start_scenario(self, i: int, scenario: dict) -> None:
+        env = self.gym_env(i)
+        vec = np.r_[scenario["object"], scenario["goal"]]
+        env.set_task(metaworld.Task(env_name=self.env_name, data=pickle.dumps(
+            {"env_cls": type(env), "rand_vec": vec, "partially_observable": True})))
+
+    def _reset_scene(self, i: int, scenario: dict) -> None:
+        super()._reset_scene(i, scenario)
+        if self.detour and self.rngs[i].random() < self.detour:
+            decoy = self._decoy_goal(self.rngs[i], self.gym_env(i)._target_pos.copy())
+            self._run_expert(i, decoy, self.default_predict * self.steps_per_waypoint, track=True)
+
+    def _decoy_goal(self, rng: np.random.Generator, goal: np.ndarray) -> np.ndarray:
+        low, high = self.goal_range()
+        while True:  # a goal the attempt toward it does not solve
+            decoy = goal.copy()
+            decoy[list(self.goal_dims)] = rng.uniform(low, high)[list(self.goal_dims)]
+            if np.linalg.norm(decoy - goal) > 2.0 * self.success_radius:
+                return decoy
+
+    # ------------------------------------------------------------ control
+    def waypoint_action(self, i: int, waypoint: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        return np.r_[move(obs[:3], to_xyz=waypoint[:3], p=GAIN), waypoint[3]].astype(np.float32)
+
+    def final_state(self, i: int) -> np.ndarray:
+        obs = self.observe(i)
+        return obs[:3].copy() if self.feature_source == "hand" else obs[4:7].copy()
+
+    @staticmethod
+    def predict_final_state(chunks):
+        """Where chunks [..., L, 4] end: their last waypoint's position."""
+        return chunks[..., -1, :3]
+
+    def rest_action(self, i: int) -> np.ndarray:
+        return np.r_[self.observe(i)[:3], -1.0]
+
+    # ------------------------------------------------------------ the scripted expert
+    def expert_observation(self, i: int, goal: np.ndarray | None = None) -> np.ndarray:
+        """The observation with the goal written in (what Meta-World's scripted expert reads)."""
+        obs = self.observe(i).copy()
+        obs[-3:] = self.gym_env(i)._target_pos if goal is None else goal
+        return obs
+
+    def _run_expert(self, i: int, goal: np.ndarray, steps: int, *, track: bool) -> tuple[list, bool]:
+        """Run the scripted expert toward ``goal`` for ``steps`` env steps; returns (its actions, success).
+
+        ``track``: through the wrapper (the scene moves on); otherwise on the raw env with the state saved
+        and restored afterwards (the scene is left as it was)."""
+        policy = getattr(policies, self.expert)()
+        env = self.gym_env(i)
+        actions, success = [], False
+        if track:
+            for _ in range(steps):
+                action = policy.get_action(self.expert_observation(i, goal)).astype(np.float32)
+                td = self._tds[i].set("action", torch_tensor(action))
+                self._tds[i] = self.wrappers[i].step(td)["next"]
+                actions.append(action)
+            return actions, success
+        saved = _save(env)
+        obs = self.expert_observation(i, goal)
+        positions = []
+        try:
+            for _ in range(steps):
+                action = policy.get_action(obs).astype(np.float32)
+                raw, _, _, _, info = env.step(action)
+                success |= bool(info["success"])
+                obs = raw.copy()
+                obs[-3:] = goal
+                actions.append(action)
+                positions.append(raw[:3].copy())
+        finally:
+            _restore(env, saved)
+        return list(zip(actions, positions)), success
+
+    def demonstrate(self, i: int, predict: int) -> Demonstration:
+        """The scripted expert's next ``predict`` waypoints toward the true goal (run ahead, then undone)."""
+        goal = np.asarray(self.scenarios[i]["goal"], dtype=np.float64)
+        S = self.steps_per_waypoint
+        steps, _ = self._run_expert(i, self.gym_env(i)._target_pos.copy(), predict * S, track=False)
+        chunk = np.stack([np.r_[steps[(k + 1) * S - 1][1], steps[(k + 1) * S - 1][0][3]] for k in range(predict)])
+        return Demonstration(chunk=chunk, mode=self.goal_cell(goal))
+
+    @classmethod
+    def goal_cell(cls, goal: np.ndarray) -> int:
+        """DP*'s region of a goal: its cell in a grid of ``goal_bins`` over the goal range (row-major)."""
+        low, high = cls.goal_range()
+        index = 0
+        for d, bins in enumerate(cls.goal_bins):
+            cell = int(np.clip(np.floor((goal[d] - low[d]) / (high[d] - low[d]) * bins), 0, bins - 1))
+            index = index * bins + cell
+        return index
+
+
+def torch_tensor(action: np.ndarray):
+    import torch
+
+    return torch.as_tensor(action)
+
+
+def _save(env) -> tuple:
+    """Everything a Meta-World env's step reads or writes: the MuJoCo state and its Python-side fields."""
+    state = np.empty(mujoco.mj_stateSize(env.model, _STATE))
+    mujoco.mj_getState(env.model, env.data, state, _STATE)
+    fields = {k: getattr(env, k) for k in ("curr_path_length", "_prev_obs", "_last_stable_obs",
+                                           "_did_see_sim_exception")}
+    return state, {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in fields.items()}
+
+
+def _restore(env, saved: tuple) -> None:
+    state, fields = saved
+    mujoco.mj_setState(env.model, env.data, state, _STATE)
+    mujoco.mj_forward(env.model, env.data)
+    for k, v in fields.items():
+        setattr(env, k, v)
+
+
+_PROBES: dict[str, Any] = {}
+
+
+def _probe(env_name: str):
+    """One env per Meta-World task name, to read its ranges."""
+    if env_name not in _PROBES:
+        _PROBES[env_name] = ALL_V3_ENVIRONMENTS[env_name]()
+    return _PROBES[env_name]
+
+
+@register_task("metaworld_reach")
+class MetaWorldReach(MetaWorldTask):
+    """reach-v3: bring the hand within 0.05 of a hidden goal in a 0.2 x 0.1 x 0.25 box."""
+
+    name = "metaworld_reach"
+    env_name = "reach-v3"
+    expert = "SawyerReachV3Policy"
+    feature_source = "hand"
+    success_radius = 0.05
+    goal_bins = (2, 1, 3)
+    num_modes = 6
+    default_budget = 22  # the exact avoidance target reaches 0.90, random search 0.78 (ideal_search.goal_box_curves)
+
+
+@register_task("metaworld_push")
+class MetaWorldPush(MetaWorldTask):
+    """push-v3: push the puck within 0.05 of a hidden goal in a 0.2 x 0.1 rectangle on the table."""
+
+    name = "metaworld_push"
+    env_name = "push-v3"
+    expert = "SawyerPushV3Policy"
+    success_radius = 0.05
+    goal_bins = (2, 1, 1)
+    goal_dims = (0, 1)
+    num_modes = 2
+    steps_per_waypoint = 12  # at 10 the tracked waypoints cut the expert's corner over the puck (13 of 20)
+    default_budget = 6  # the exact avoidance target reaches 0.96 (0.90 at 5), random search 0.82
+
+
+@register_task("metaworld_pick_place")
+class MetaWorldPickPlace(MetaWorldTask):
+    """pick-place-v3: carry the puck within 0.07 of a hidden goal in a 0.2 x 0.1 x 0.25 box."""
+
+    name = "metaworld_pick_place"
+    env_name = "pick-place-v3"
+    expert = "SawyerPickPlaceV3Policy"
+    success_radius = 0.07
+    goal_bins = (2, 1, 2)
+    num_modes = 4
+    default_budget = 10  # the exact avoidance target reaches 0.92, random search 0.80

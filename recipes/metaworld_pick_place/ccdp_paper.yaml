@@ -1,0 +1,2 @@
+# ccdp_paper on metaworld_pick_place: ../_metaworld/ccdp_paper.yaml over this task's base.
+extends: [_base.yaml, ../_metaworld/ccdp_paper.yaml]

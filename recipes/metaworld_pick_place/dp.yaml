@@ -1,0 +1,2 @@
+# dp on metaworld_pick_place: ../_metaworld/dp.yaml over this task's base.
+extends: [_base.yaml, ../_metaworld/dp.yaml]

@@ -1,0 +1,2 @@
+# ccdp on metaworld_push: ../_metaworld/ccdp.yaml (candidate chunks) over this task's ccdp_set.yaml.
+extends: [ccdp_set.yaml, ../_metaworld/ccdp.yaml]

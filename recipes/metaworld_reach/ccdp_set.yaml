@@ -1,0 +1,2 @@
+# ccdp_set on metaworld_reach: ../_metaworld/ccdp_set.yaml over this task's base.
+extends: [_base.yaml, ../_metaworld/ccdp_set.yaml]

@@ -1,0 +1,154 @@
+"""Meta-World v3 tasks with the goal hidden (the optional extra), and the gymnasium adapter under them.
+
+Skipped when Meta-World is not installed, except where ``CCDP_REQUIRE_METAWORLD=1`` (CI installs the extra and
+sets it, so a broken install fails instead of skipping).
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+if os.environ.get("CCDP_REQUIRE_METAWORLD") != "1":
+    pytest.importorskip("metaworld")
+
+from torchrl.envs.utils import check_env_specs  # noqa: E402
+
+from ccdp.tasks import ScriptedDemonstrator, make_env, task_class  # noqa: E402
+from ccdp.tasks.metaworld import compat  # noqa: E402
+
+TASKS = ["metaworld_reach", "metaworld_push", "metaworld_pick_place"]
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_mend_is_needed_and_applied():
+    """MuJoCo 4's welds have 12 parameters, Meta-World 3.1.1 writes 11: when that stops being so, the mend goes."""
+    assert compat.weld_width() == 12 and compat.needed()
+    from metaworld.sawyer_xyz_env import SawyerMocapBase
+
+    assert SawyerMocapBase.reset_mocap_welds is compat._reset_mocap_welds
+    env = make_env("metaworld_reach").gym_env(0)
+    weld = env.model.eq_data[0]
+    assert np.array_equal(weld[:11], compat.METAWORLD_WELD)  # Meta-World's values, the model's 12th kept
+    assert weld[11] == compat.mujoco.MjModel.from_xml_string(compat._WELD_PROBE).eq_data[0, 11]
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_metaworlds_scripted_expert_succeeds_on_20_seeds(task):
+    """Meta-World's own expert, from Meta-World's own reset (goal visible to it), within its 500 steps."""
+    import metaworld
+    from metaworld import policies
+
+    cls = task_class(task)
+    env = make_env(task, split="demo").gym_env(0)
+    successes = 0
+    for seed in range(20):
+        scenario = cls.draw_scenario(np.random.default_rng(seed))
+        vec = np.r_[scenario["object"], scenario["goal"]]
+        env.set_task(metaworld.Task(env_name=cls.env_name, data=pickle.dumps(
+            {"env_cls": type(env), "rand_vec": vec, "partially_observable": False})))
+        obs, _ = env.reset()
+        policy = getattr(policies, cls.expert)()
+        for _ in range(500):
+            obs, _, _, _, info = env.step(policy.get_action(obs))
+            if info["success"]:
+                successes += 1
+                break
+    assert successes >= 19, f"{task}: {successes}/20"
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_demonstrations_succeed_when_the_task_executes_them(task):
+    """The expert's waypoints, tracked by the task's controller, solve the scenario in one attempt (from rest,
+    and from where a detour toward a decoy goal left the robot and the object)."""
+    for detour, scenes in ((0.0, 20), (1.0, 10)):
+        env = make_env(task, batch_size=scenes, seed=0, split="demo", detour=detour)
+        td = ScriptedDemonstrator(env)(env.reset())
+        nxt = env.step(td)["next"]
+        assert nxt["success"].sum() >= scenes - 1, (task, detour, int(nxt["success"].sum()))
+        assert bool(nxt["done"][nxt["success"]].all())
+
+
+def test_specs_goal_hidden_and_scenario_streams():
+    check_env_specs(make_env("metaworld_push", batch_size=2, seed=3, split="val"))
+    env = make_env("metaworld_push", batch_size=2, seed=3, split="val")
+    td = env.reset()
+    assert torch.all(td["observation"][:, -3:] == 0)  # the goal is hidden, as in ML1
+    goals = [s["goal"] for s in env.scenarios]
+    assert not np.allclose(goals[0], goals[1])
+    again = make_env("metaworld_push", batch_size=1, seed=3, split="val", first_episode=1)
+    assert torch.equal(again.reset()["observation"][0], td["observation"][1])  # independent of the batch
+    assert np.array_equal(again.scenarios[0]["goal"], goals[1])
+    test = make_env("metaworld_push", batch_size=1, seed=3, split="test", first_episode=1)
+    test.reset()
+    assert not np.allclose(test.scenarios[0]["goal"], goals[1])  # splits are separate streams
+    obj = task_class("metaworld_push").reset_space()
+    for s in env.scenarios:  # Meta-World's own range and constraint
+        vec = np.r_[s["object"], s["goal"]]
+        assert np.all(vec >= obj[0]) and np.all(vec <= obj[1])
+        assert np.linalg.norm(vec[:2] - vec[3:5]) >= 0.15
+
+
+def test_the_next_attempt_starts_where_the_last_one_ended():
+    """A failed push leaves the puck where it went and the hand where it stopped: nothing is reset."""
+    env = make_env("metaworld_push", batch_size=1, seed=0, split="val")
+    td = env.reset()
+    goal = env.gym_env(0)._target_pos
+    wrong = np.r_[np.clip(-goal[0], -0.1, 0.1), 0.8 if goal[1] > 0.85 else 0.9, goal[2]]
+    demo = env._run_expert(0, wrong, 96, track=False)[0]  # the expert's waypoints toward a wrong goal
+    chunk = np.stack([np.r_[demo[(k + 1) * 12 - 1][1], demo[(k + 1) * 12 - 1][0][3]] for k in range(8)])
+    nxt = env.step(td.set("action", torch.as_tensor(chunk, dtype=torch.float32)[None]))["next"]
+    assert bool(nxt["failure"]) and not bool(nxt["done"])
+    puck = nxt["final_state"][0].numpy()
+    assert np.linalg.norm(puck[:2] - td["observation"][0, 4:6].numpy()) > 0.1  # the puck moved ...
+    assert np.allclose(nxt["observation"][0, 4:7].numpy(), puck, atol=1e-6)  # ... and stays there
+    assert np.linalg.norm(nxt["observation"][0, :3].numpy() - td["observation"][0, :3].numpy()) > 0.1
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_predict_final_state_against_the_physics(task):
+    """Where a chunk ends (its last waypoint) against where the attempt ended, on the demonstrations."""
+    env = make_env(task, batch_size=10, seed=1, split="demo", detour=0.5)
+    td = ScriptedDemonstrator(env)(env.reset())
+    nxt = env.step(td)["next"]
+    predicted = torch.as_tensor(task_class(task).predict_final_state(td["action_chunk"].numpy()))
+    error = (predicted - nxt["final_state"]).norm(dim=-1)
+    assert error.median() < 0.06 and error.max() < 0.25, error
+
+
+def test_dp_star_regions_are_goal_cells():
+    cls = task_class("metaworld_reach")
+    low, high = cls.goal_range()
+    assert cls.num_modes == int(np.prod(cls.goal_bins))
+    corners = {cls.goal_cell(low + (high - low) * np.array(f)) for f in
+               [(0.1, 0.5, 0.1), (0.9, 0.5, 0.1), (0.1, 0.5, 0.5), (0.9, 0.5, 0.5), (0.1, 0.5, 0.9), (0.9, 0.5, 0.9)]}
+    assert corners == set(range(cls.num_modes))
+
+
+def test_without_the_extra_a_recipe_is_refused_naming_it():
+    code = ("import sys; sys.modules['metaworld'] = None; from ccdp.cli.parser import main; "
+            "sys.exit(main(['recipe', 'check', 'recipes/metaworld_push/dp.yaml']))")
+    run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert run.returncode == 2 and "Traceback" not in run.stderr, run.stderr
+    assert run.stderr.strip().splitlines() == [
+        "error: recipes/metaworld_push/dp.yaml: task: task 'metaworld_push' needs the metaworld extra "
+        "(README, \"Meta-World\"): module 'metaworld' is not installed"]
+
+
+def test_exact_avoidance_target_and_random_search_at_the_budgets():
+    from ccdp.evaluate.ideal_search import ideal_curves
+
+    for task in TASKS:
+        budget = task_class(task).default_budget
+        curves = ideal_curves(task, budget)
+        exact, random = np.asarray(curves["exact avoidance"]), np.asarray(curves["random search"])
+        assert len(exact) == len(random) == budget
+        assert np.all(np.diff(exact) >= 0) and np.all(np.diff(random) >= 0)
+        assert exact[-1] >= 0.895 and exact[-1] > random[-1] + 0.05, (task, exact[-1], random[-1])
