@@ -115,12 +115,11 @@ def cli_demos(args: argparse.Namespace) -> int:
         episodes = int(recipe.demos["episodes"]) if episodes is None else episodes
         seed = recipe.seed if seed is None else seed
     else:
-        from ccdp.tasks import registered_tasks
+        from ccdp.tasks import task_class
 
         if args.set or args.quick:
             raise CCDPError("--set/--quick: only with --recipe")
-        if args.task not in registered_tasks():
-            raise CCDPError(f"unknown task '{args.task}' (registered: {', '.join(registered_tasks())})")
+        task_class(args.task)  # an unknown task, or an optional one whose extra is missing, is refused here
         if episodes is None:
             raise CCDPError("--episodes: is required with TASK")
         task, horizon, seed = args.task, {}, 0 if seed is None else seed
@@ -132,6 +131,39 @@ def cli_demos(args: argparse.Namespace) -> int:
         data, meta = record_demos(task, episodes, seed, **horizon)
         save_demos(data, meta, out.resolve())
     print(f"{meta['episodes']} demonstrations of {task} ({meta['rows']} decisions) -> {out}")
+    return 0
+
+
+def cli_demos_export(args: argparse.Namespace) -> int:
+    from ccdp.demos.dataset import load_demos
+    from ccdp.demos.minari_io import export_minari
+
+    data, meta = load_demos(args.demos)
+    out = Path(args.out)
+    check = dict(flag="--out", kind="dataset", overwrite=args.overwrite, inputs=_inputs({"DEMOS": args.demos}))
+    check_folder(out, **check)
+    with exclusive(out):
+        check_folder(out, **check)
+        export_minari(data, meta, out.resolve())
+    print(f"{len(set(data['episode'].tolist()))} demonstrations of {meta['task']} ({meta['rows']} decisions) "
+          f"-> {out} (Minari)")
+    return 0
+
+
+def cli_demos_import(args: argparse.Namespace) -> int:
+    from ccdp.demos.dataset import save_demos
+    from ccdp.demos.minari_io import import_minari
+    from ccdp.tasks import task_class
+
+    task_class(args.task)  # an unknown task, or one whose extra is missing, is refused before anything is read
+    out = Path(args.out)
+    check = dict(flag="--out", kind="dataset", overwrite=args.overwrite, inputs=_inputs({"DIR": args.source}))
+    check_folder(out, **check)
+    data, meta = import_minari(args.source, args.task)
+    with exclusive(out):
+        check_folder(out, **check)
+        save_demos(data, meta, out.resolve())
+    print(f"{meta['episodes']} demonstrations of {args.task} ({meta['rows']} decisions) -> {out}")
     return 0
 
 

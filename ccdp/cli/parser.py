@@ -26,6 +26,8 @@ from collections.abc import Sequence
 from ccdp.cli.commands import (
     cli_compare,
     cli_demos,
+    cli_demos_export,
+    cli_demos_import,
     cli_eval,
     cli_plot_train,
     cli_recipe_check,
@@ -80,6 +82,25 @@ def build_parser() -> argparse.ArgumentParser:
     _add_set(demos)
     _add_quick(demos)
     demos.set_defaults(handler=cli_demos)
+
+    # `ccdp demos export ...` / `ccdp demos import ...` (main() routes the two words to these parsers)
+    export = commands.add_parser("demos-export", help="write a demonstration dataset as a Minari dataset "
+                                 "(also: ccdp demos export)", description="Write a ccdp demonstration dataset as a "
+                                 "Minari dataset (the gym extra): one Minari episode per demonstration, one step "
+                                 "per decision.")
+    export.add_argument("demos", metavar="DEMOS", help="a ccdp demonstration dataset folder")
+    export.add_argument("--format", default="minari", choices=["minari"], help="output format (default minari)")
+    export.add_argument("--out", required=True, metavar="DIR", help="output folder (the Minari dataset)")
+    export.add_argument("--overwrite", action="store_true", help="replace a dataset already in DIR")
+    export.set_defaults(handler=cli_demos_export)
+    imp = commands.add_parser("demos-import", help="read a Minari dataset into a demonstration dataset "
+                              "(also: ccdp demos import)", description="Read a Minari dataset written by "
+                              "'ccdp demos export' into a ccdp demonstration dataset for TASK.")
+    imp.add_argument("source", metavar="DIR", help="a Minari dataset folder")
+    imp.add_argument("--task", required=True, metavar="TASK", help="the task the demonstrations are for")
+    imp.add_argument("--out", required=True, metavar="DEMOS", help="output folder (a ccdp dataset)")
+    imp.add_argument("--overwrite", action="store_true", help="replace a dataset already in DEMOS")
+    imp.set_defaults(handler=cli_demos_import)
 
     train = commands.add_parser("train", help="train every expert of a recipe",
                                 description="Train every expert the recipe declares (synthesizing recovery data "
@@ -234,6 +255,9 @@ def _one_line(message: str) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``ccdp`` command; return its exit status."""
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["demos"] and argv[1:2] in (["export"], ["import"]):
+        argv = [f"demos-{argv[1]}", *argv[2:]]
     try:
         args = parser.parse_args(argv)
     except SystemExit as exit_:  # --help (0) or a usage error (2)
