@@ -183,10 +183,15 @@ class MetaWorldTask(GymTask):
     def demonstrate(self, i: int, predict: int) -> Demonstration:
         """The scripted expert's next ``predict`` waypoints toward the true goal (run ahead, then undone)."""
         goal = np.asarray(self.scenarios[i]["goal"], dtype=np.float64)
-        S = self.steps_per_waypoint
-        steps, _ = self._run_expert(i, self.gym_env(i)._target_pos.copy(), predict * S, track=False)
-        chunk = np.stack([np.r_[steps[(k + 1) * S - 1][1], steps[(k + 1) * S - 1][0][3]] for k in range(predict)])
+        chunk = self.expert_chunk(i, self.gym_env(i)._target_pos.copy(), predict)
         return Demonstration(chunk=chunk, mode=self.goal_cell(goal))
+
+    def expert_chunk(self, i: int, goal: np.ndarray, predict: int) -> np.ndarray:
+        """The scripted expert's next ``predict`` waypoints [predict, 4] toward ``goal`` (any goal: the searchers
+        of ``benchmarks/studies/metaworld_search.py`` send it to goals they guess), run ahead, then undone."""
+        S = self.steps_per_waypoint
+        steps, _ = self._run_expert(i, np.asarray(goal, dtype=np.float64), predict * S, track=False)
+        return np.stack([np.r_[steps[(k + 1) * S - 1][1], steps[(k + 1) * S - 1][0][3]] for k in range(predict)])
 
     @classmethod
     def goal_cell(cls, goal: np.ndarray) -> int:

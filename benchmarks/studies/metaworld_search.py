@@ -1,0 +1,116 @@
+"""Searchers with Meta-World's own scripted expert as their hands: what a Meta-World task allows when the
+experts are perfect, on the real physics (not the goal geometry of ``ideal_search.goal_box_curves``).
+
+Each attempt picks a goal and hands it to Meta-World's scripted expert (``MetaWorldTask.expert_chunk``: its
+waypoints toward that goal), which the task then executes as it executes a policy's chunk, attempt after
+attempt with no reset. The goals are drawn from the demonstrated goals (the ``scenario`` of a ccdp dataset of
+the task, or, without one, Meta-World's goal range):
+
+- ``random``: uniformly, failures ignored: DP with perfect experts;
+- ``exact``: uniformly, redrawn while within ``--radius`` (default: the task's success radius) of where a
+  failed attempt ended: the exact avoidance target, CCDP with perfect experts and a perfect recovery term.
+
+Against a trained run's test figure it separates the experts from the task: a policy below ``random`` loses in
+its experts. Prints success by attempt and the mean attempts, with Wilson 95 % intervals, for the test split.
+
+    python benchmarks/studies/metaworld_search.py metaworld_reach [--episodes 100] [--demos DIR] [--split test]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+import torch
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    if n == 0:
+        return 0.0, 1.0
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return centre - half, centre + half
+
+
+def search(task: str, searcher: str, goals: np.ndarray, episodes: int, split: str, seed: int, radius: float,
+           batch: int = 25) -> tuple[np.ndarray, np.ndarray]:
+    """Run ``searcher`` over ``episodes`` scenarios of ``split``; returns (attempts used, success) per episode."""
+    from ccdp.tasks import make_env, task_class
+
+    cls = task_class(task)
+    rng = np.random.default_rng(seed)
+    attempts, success = [], []
+    for first in range(0, episodes, batch):
+        B = min(batch, episodes - first)
+        env = make_env(task, batch_size=B, seed=seed, split=split, first_episode=first)
+        td = env.reset()
+        failed: list[list[np.ndarray]] = [[] for _ in range(B)]
+        done = np.zeros(B, dtype=bool)
+        used = np.zeros(B, dtype=np.int64)
+        won = np.zeros(B, dtype=bool)
+        for _ in range(cls.default_budget):
+            chunks = np.zeros((B, cls.default_predict, cls.action_dim), dtype=np.float32)
+            for i in range(B):
+                pick = goals[rng.integers(len(goals))]
+                if searcher == "exact" and failed[i]:
+                    draws = goals[rng.integers(len(goals), size=256)]
+                    free = (((draws[:, None] - np.asarray(failed[i])[None]) ** 2).sum(-1) > radius ** 2).all(1)
+                    pick = draws[int(np.argmax(free))] if free.any() else draws[0]
+                chunks[i] = env.expert_chunk(i, pick, cls.default_predict) if not done[i] else chunks[i]
+            nxt = env.step(td.set("action", torch.as_tensor(chunks)))["next"]
+            for i in range(B):
+                if done[i]:
+                    continue
+                used[i] += 1
+                if bool(nxt["success"][i]):
+                    won[i] = done[i] = True
+                else:
+                    failed[i].append(nxt["final_state"][i].numpy().astype(np.float64))
+            done |= nxt["done"].view(-1).numpy()
+            td = nxt
+            if done.all():
+                break
+        attempts.extend(used.tolist())
+        success.extend(won.tolist())
+    return np.asarray(attempts), np.asarray(success)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("task", help="a Meta-World task, e.g. metaworld_reach")
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--split", default="test", choices=["val", "test"])
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--demos", help="a ccdp dataset of the task: its scenario goals are the demonstrated goals")
+    parser.add_argument("--radius", type=float, help="the exact searcher's hole (default: the success radius)")
+    args = parser.parse_args(argv)
+    from ccdp.tasks import task_class
+
+    cls = task_class(args.task)
+    if args.demos:
+        from ccdp.demos.dataset import load_demos
+
+        data, _ = load_demos(args.demos, task=args.task)
+        goals = data["scenario", "goal"].numpy().astype(np.float64)
+    else:
+        from ccdp.tasks.metaworld.tasks import MetaWorldTask  # noqa: F401
+
+        low, high = cls.goal_range()
+        goals = np.random.default_rng(12345).uniform(low, high, (5000, 3))
+    radius = cls.success_radius if args.radius is None else args.radius
+    print(f"{args.task}: {args.episodes} {args.split} scenarios, budget {cls.default_budget}, hole radius {radius}")
+    for searcher in ("random", "exact"):
+        start = time.perf_counter()
+        used, won = search(args.task, searcher, goals, args.episodes, args.split, args.seed, radius)
+        lo, hi = wilson(int(won.sum()), len(won))
+        print(f"  {searcher:7s} success {won.mean():.2f} [{lo:.2f}, {hi:.2f}]  attempts {used.mean():.2f}  "
+              f"by attempt {[round(float((won & (used <= k)).mean()), 2) for k in range(1, cls.default_budget + 1)]}"
+              f"  ({time.perf_counter() - start:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
