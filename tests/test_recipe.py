@@ -12,6 +12,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import importlib.util
+
 import pytest
 
 import shipped
@@ -292,6 +294,8 @@ def test_tasks_lists_tasks_and_expert_types(capsys):
     assert reach2d[1:8] == ["action", "dim", "2", "budget", "3", "key", "features:"]
     assert {"action[2],", "final_state[2],"} <= set(reach2d[8:])
     assert "  mlp" in out.splitlines()
+    (push,) = [line.split() for line in out.splitlines() if line.split()[:1] == ["metaworld_push"]]
+    assert push[1:3] == (["needs", "the"] if importlib.util.find_spec("metaworld") is None else ["action", "dim"])
 
 
 def test_plugin_registers_expert_type_that_samples():

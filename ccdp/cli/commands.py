@@ -66,12 +66,17 @@ def cli_recipe_check(args: argparse.Namespace) -> int:
 def cli_tasks(args: argparse.Namespace) -> int:
     from ccdp.experts import registered_experts
     from ccdp.tasks import registered_tasks, task_info
+    from ccdp.tasks.registry import OPTIONAL_TASKS
 
     print("tasks")
-    names = registered_tasks()
+    names = sorted(set(registered_tasks()) | set(OPTIONAL_TASKS))
     width = max((len(task) for task in names), default=0)
     for task in names:
-        info = task_info(task)
+        try:
+            info = task_info(task)
+        except CCDPError:  # an optional task whose extra is not installed
+            print(f"  {task:<{width}}  needs {OPTIONAL_TASKS[task][1]}")
+            continue
         features = ", ".join(f"{feature}[{dim}]" for feature, dim in info.key_features.items())
         print(f"  {task:<{width}}  action dim {info.action_dim}  budget {info.default_budget}  "
               f"key features: {features}")
