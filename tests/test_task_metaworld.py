@@ -102,8 +102,7 @@ def test_the_next_attempt_starts_where_the_last_one_ended():
     td = env.reset()
     goal = env.gym_env(0)._target_pos
     wrong = np.r_[np.clip(-goal[0], -0.1, 0.1), 0.8 if goal[1] > 0.85 else 0.9, goal[2]]
-    demo = env._run_expert(0, wrong, 96, track=False)[0]  # the expert's waypoints toward a wrong goal
-    chunk = np.stack([np.r_[demo[(k + 1) * 12 - 1][1], demo[(k + 1) * 12 - 1][0][3]] for k in range(8)])
+    chunk = env.expert_chunk(0, wrong, 8)  # the expert's waypoints toward a wrong goal
     nxt = env.step(td.set("action", torch.as_tensor(chunk, dtype=torch.float32)[None]))["next"]
     assert bool(nxt["failure"]) and not bool(nxt["done"])
     puck = nxt["final_state"][0].numpy()

@@ -14,25 +14,16 @@ Against a trained run's test figure it separates the experts from the task: a po
 its experts. Prints success by attempt and the mean attempts, with Wilson 95 % intervals, for the test split.
 
     python benchmarks/studies/metaworld_search.py metaworld_reach [--episodes 100] [--demos DIR] [--split test]
+    python benchmarks/studies/metaworld_search.py metaworld_push --recovery 3   # the expert after wrong attempts
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import time
 
 import numpy as np
 import torch
-
-
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    if n == 0:
-        return 0.0, 1.0
-    p = k / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return centre - half, centre + half
 
 
 def search(task: str, searcher: str, goals: np.ndarray, episodes: int, split: str, seed: int, radius: float,
@@ -78,6 +69,28 @@ def search(task: str, searcher: str, goals: np.ndarray, episodes: int, split: st
     return np.asarray(attempts), np.asarray(success)
 
 
+def expert_recovery(task: str, wrong: int, scenes: int = 20, split: str = "test", seed: int = 0) -> list[tuple[int, int]]:
+    """After 0 … ``wrong`` attempts toward decoy goals (the expert's own chunks), does the expert's chunk toward
+    the true goal succeed? Returns (successes, scenes still open) for each count of wrong attempts."""
+    from ccdp.tasks import make_env, task_class
+
+    predict = task_class(task).default_predict
+    rng = np.random.default_rng(seed)
+    counts = []
+    for fails in range(wrong + 1):
+        env = make_env(task, batch_size=scenes, seed=seed, split=split)
+        td = env.reset()
+        for _ in range(fails):
+            chunks = np.stack([env.expert_chunk(i, env._decoy_goal(rng, env.gym_env(i)._target_pos.copy()), predict)
+                               for i in range(scenes)])
+            td = env.step(td.set("action", torch.as_tensor(chunks, dtype=torch.float32)))["next"]
+        open_ = ~td["done"].view(-1)
+        chunks = np.stack([env.expert_chunk(i, env.gym_env(i)._target_pos.copy(), predict) for i in range(scenes)])
+        nxt = env.step(td.set("action", torch.as_tensor(chunks, dtype=torch.float32)))["next"]
+        counts.append((int((nxt["success"].view(-1) & open_).sum()), int(open_.sum())))
+    return counts
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("task", help="a Meta-World task, e.g. metaworld_reach")
@@ -86,7 +99,14 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--demos", help="a ccdp dataset of the task: its scenario goals are the demonstrated goals")
     parser.add_argument("--radius", type=float, help="the exact searcher's hole (default: the success radius)")
+    parser.add_argument("--recovery", type=int, metavar="N", help="instead: does the expert reach the true goal "
+                        "after 0 … N wrong attempts (20 scenes)?")
     args = parser.parse_args(argv)
+    if args.recovery is not None:
+        for fails, (won, open_) in enumerate(expert_recovery(args.task, args.recovery, split=args.split)):
+            print(f"{args.task}: after {fails} wrong attempts the expert reaches the true goal in {won} / {open_}")
+        return 0
+    from ccdp.evaluate.metrics import wilson_interval
     from ccdp.tasks import task_class
 
     cls = task_class(args.task)
@@ -105,7 +125,7 @@ def main(argv=None) -> int:
     for searcher in ("random", "exact"):
         start = time.perf_counter()
         used, won = search(args.task, searcher, goals, args.episodes, args.split, args.seed, radius)
-        lo, hi = wilson(int(won.sum()), len(won))
+        lo, hi = wilson_interval(int(won.sum()), len(won))
         print(f"  {searcher:7s} success {won.mean():.2f} [{lo:.2f}, {hi:.2f}]  attempts {used.mean():.2f}  "
               f"by attempt {[round(float((won & (used <= k)).mean()), 2) for k in range(1, cls.default_budget + 1)]}"
               f"  ({time.perf_counter() - start:.0f} s)")

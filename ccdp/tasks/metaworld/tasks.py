@@ -32,6 +32,7 @@ from typing import Any, ClassVar
 
 import mujoco
 import numpy as np
+import torch
 
 from ccdp.tasks.base import Demonstration
 from ccdp.tasks.gym_task import GymTask
@@ -116,7 +117,7 @@ class MetaWorldTask(GymTask):
         super()._reset_scene(i, scenario)
         if self.detour and self.rngs[i].random() < self.detour:
             decoy = self._decoy_goal(self.rngs[i], self.gym_env(i)._target_pos.copy())
-            self._run_expert(i, decoy, self.default_predict * self.steps_per_waypoint, track=True)
+            self._drive_expert(i, decoy, self.default_predict * self.steps_per_waypoint)
 
     def _decoy_goal(self, rng: np.random.Generator, goal: np.ndarray) -> np.ndarray:
         low, high = self.goal_range()
@@ -149,36 +150,31 @@ class MetaWorldTask(GymTask):
         obs[-3:] = self.gym_env(i)._target_pos if goal is None else goal
         return obs
 
-    def _run_expert(self, i: int, goal: np.ndarray, steps: int, *, track: bool) -> tuple[list, bool]:
-        """Run the scripted expert toward ``goal`` for ``steps`` env steps; returns (its actions, success).
+    def _drive_expert(self, i: int, goal: np.ndarray, steps: int) -> None:
+        """Run the scripted expert toward ``goal`` for ``steps`` env steps through the wrapper (the scene moves)."""
+        policy = getattr(policies, self.expert)()
+        for _ in range(steps):
+            action = policy.get_action(self.expert_observation(i, goal)).astype(np.float32)
+            self._tds[i] = self.wrappers[i].step(self._tds[i].set("action", torch.as_tensor(action)))["next"]
 
-        ``track``: through the wrapper (the scene moves on); otherwise on the raw env with the state saved
-        and restored afterwards (the scene is left as it was)."""
+    def _expert_path(self, i: int, goal: np.ndarray, steps: int) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The scripted expert's (action, hand position) at each of ``steps`` env steps toward ``goal``, run on
+        the raw env with its state saved and restored afterwards (the scene is left as it was)."""
         policy = getattr(policies, self.expert)()
         env = self.gym_env(i)
-        actions, success = [], False
-        if track:
-            for _ in range(steps):
-                action = policy.get_action(self.expert_observation(i, goal)).astype(np.float32)
-                td = self._tds[i].set("action", torch_tensor(action))
-                self._tds[i] = self.wrappers[i].step(td)["next"]
-                actions.append(action)
-            return actions, success
         saved = _save(env)
         obs = self.expert_observation(i, goal)
-        positions = []
+        path = []
         try:
             for _ in range(steps):
                 action = policy.get_action(obs).astype(np.float32)
-                raw, _, _, _, info = env.step(action)
-                success |= bool(info["success"])
+                raw = env.step(action)[0]
                 obs = raw.copy()
                 obs[-3:] = goal
-                actions.append(action)
-                positions.append(raw[:3].copy())
+                path.append((action, raw[:3].copy()))
         finally:
             _restore(env, saved)
-        return list(zip(actions, positions)), success
+        return path
 
     def demonstrate(self, i: int, predict: int) -> Demonstration:
         """The scripted expert's next ``predict`` waypoints toward the true goal (run ahead, then undone)."""
@@ -190,8 +186,9 @@ class MetaWorldTask(GymTask):
         """The scripted expert's next ``predict`` waypoints [predict, 4] toward ``goal`` (any goal: the searchers
         of ``benchmarks/studies/metaworld_search.py`` send it to goals they guess), run ahead, then undone."""
         S = self.steps_per_waypoint
-        steps, _ = self._run_expert(i, np.asarray(goal, dtype=np.float64), predict * S, track=False)
-        return np.stack([np.r_[steps[(k + 1) * S - 1][1], steps[(k + 1) * S - 1][0][3]] for k in range(predict)])
+        path = self._expert_path(i, np.asarray(goal, dtype=np.float64), predict * S)
+        ends = [path[(k + 1) * S - 1] for k in range(predict)]  # (action, hand) at each waypoint's last step
+        return np.stack([np.r_[hand, action[3]] for action, hand in ends])
 
     @classmethod
     def goal_cell(cls, goal: np.ndarray) -> int:
@@ -202,12 +199,6 @@ class MetaWorldTask(GymTask):
             cell = int(np.clip(np.floor((goal[d] - low[d]) / (high[d] - low[d]) * bins), 0, bins - 1))
             index = index * bins + cell
         return index
-
-
-def torch_tensor(action: np.ndarray):
-    import torch
-
-    return torch.as_tensor(action)
 
 
 def _save(env) -> tuple:
