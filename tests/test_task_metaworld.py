@@ -111,6 +111,41 @@ def test_the_next_attempt_starts_where_the_last_one_ended():
     assert np.linalg.norm(nxt["observation"][0, :3].numpy() - td["observation"][0, :3].numpy()) > 0.1
 
 
+def _failed_reach(retreat: bool, goal=None):
+    """One reach attempt up and away from every goal; ``goal`` (white box) moves the hidden goal first. Returns
+    the env, the attempt's start, its outcome, and the hand positions the frame hook saw (the attempt's, then the
+    way back's)."""
+    env = make_env("metaworld_reach", batch_size=1, seed=0, split="val", retreat=retreat)
+    td = env.reset()
+    if goal is not None:
+        env.gym_env(0)._target_pos = np.asarray(goal, dtype=np.float64)
+    start = td["observation"][0, :3].numpy().copy()
+    chunk = np.tile(np.r_[start + np.r_[0.0, 0.0, 0.3], -1.0], (8, 1))  # up, then sideways, high above the goals
+    chunk[4:, :3] = np.r_[start[0] + 0.4, start[1] + 0.1, start[2] + 0.3]
+    seen = []
+    env.frame_hook = lambda i: seen.append(env.observe(i)[:3].copy())
+    nxt = env.step(td.set("action", torch.as_tensor(chunk, dtype=torch.float32)[None]))["next"]
+    return env, start, nxt, np.asarray(seen)
+
+
+def test_reach_retreats_to_its_start_pose_after_a_failure_and_the_way_back_does_not_count():
+    """On reach the hand returns to the rest pose after a failed attempt, through the physics, and a goal on the
+    way back does not make the attempt a success. With ``retreat=False`` it stays where the attempt ended."""
+    env, start, nxt, seen = _failed_reach(retreat=True)
+    assert bool(nxt["failure"]) and not bool(nxt["success"])
+    assert np.linalg.norm(nxt["observation"][0, :3].numpy() - env.gym_env(0).hand_init_pos) < 0.01
+    attempt_end = nxt["final_state"][0].numpy()
+    way_back = seen[np.linalg.norm(seen - attempt_end, axis=1).argmin():]
+    on_the_way = way_back[len(way_back) // 2]  # a point the hand passes only on its way back
+    assert np.linalg.norm(seen[: len(seen) - len(way_back)] - on_the_way, axis=1).min() > 0.1
+    _, _, nxt, _ = _failed_reach(retreat=True, goal=on_the_way)
+    assert bool(nxt["failure"]) and not bool(nxt["success"])
+    env, start, nxt, _ = _failed_reach(retreat=False)
+    hand = nxt["observation"][0, :3].numpy()
+    assert np.allclose(hand, nxt["final_state"][0].numpy(), atol=1e-6) and np.linalg.norm(hand - start) > 0.3
+    assert not make_env("metaworld_push").retreat and make_env("metaworld_reach").retreat
+
+
 @pytest.mark.parametrize("task", TASKS)
 def test_predict_final_state_against_the_physics(task):
     """Where a chunk ends (its last waypoint) against where the attempt ended, on the demonstrations."""

@@ -15,6 +15,7 @@ its experts. Prints success by attempt and the mean attempts, with Wilson 95 % i
 
     python benchmarks/studies/metaworld_search.py metaworld_reach [--episodes 100] [--demos DIR] [--split test]
     python benchmarks/studies/metaworld_search.py metaworld_push --recovery 3   # the expert after wrong attempts
+    python benchmarks/studies/metaworld_search.py metaworld_push --recovery 3 --closed-loop 500   # … run closed loop
 """
 
 from __future__ import annotations
@@ -69,9 +70,12 @@ def search(task: str, searcher: str, goals: np.ndarray, episodes: int, split: st
     return np.asarray(attempts), np.asarray(success)
 
 
-def expert_recovery(task: str, wrong: int, scenes: int = 20, split: str = "test", seed: int = 0) -> list[tuple[int, int]]:
+def expert_recovery(task: str, wrong: int, scenes: int = 20, split: str = "test", seed: int = 0,
+                    closed_loop: int | None = None) -> list[tuple[int, int]]:
     """After 0 … ``wrong`` attempts toward decoy goals (the expert's own chunks), does the expert's chunk toward
-    the true goal succeed? Returns (successes, scenes still open) for each count of wrong attempts."""
+    the true goal succeed? With ``closed_loop`` = K, instead: does Meta-World's expert itself, run closed loop
+    for K env steps toward the true goal (every step, not one tracked chunk), succeed? Returns (successes, scenes
+    still open) for each count of wrong attempts."""
     from ccdp.tasks import make_env, task_class
 
     predict = task_class(task).default_predict
@@ -85,10 +89,29 @@ def expert_recovery(task: str, wrong: int, scenes: int = 20, split: str = "test"
                                for i in range(scenes)])
             td = env.step(td.set("action", torch.as_tensor(chunks, dtype=torch.float32)))["next"]
         open_ = ~td["done"].view(-1)
+        if closed_loop is not None:
+            won = [_expert_closed_loop(env, i, closed_loop) for i in range(scenes)]
+            counts.append((int((torch.as_tensor(won) & open_).sum()), int(open_.sum())))
+            continue
         chunks = np.stack([env.expert_chunk(i, env.gym_env(i)._target_pos.copy(), predict) for i in range(scenes)])
         nxt = env.step(td.set("action", torch.as_tensor(chunks, dtype=torch.float32)))["next"]
         counts.append((int((nxt["success"].view(-1) & open_).sum()), int(open_.sum())))
     return counts
+
+
+def _expert_closed_loop(env, i: int, steps: int) -> bool:
+    """Meta-World's scripted expert, given the true goal, for ``steps`` env steps on scene ``i``'s raw env."""
+    from metaworld import policies
+
+    policy, raw = getattr(policies, env.expert)(), env.gym_env(i)
+    obs = env.expert_observation(i)
+    for _ in range(steps):
+        obs, _, _, _, info = raw.step(policy.get_action(obs))
+        obs = obs.copy()
+        obs[-3:] = raw._target_pos
+        if info["success"]:
+            return True
+    return False
 
 
 def main(argv=None) -> int:
@@ -101,10 +124,15 @@ def main(argv=None) -> int:
     parser.add_argument("--radius", type=float, help="the exact searcher's hole (default: the success radius)")
     parser.add_argument("--recovery", type=int, metavar="N", help="instead: does the expert reach the true goal "
                         "after 0 … N wrong attempts (20 scenes)?")
+    parser.add_argument("--closed-loop", type=int, metavar="K", help="with --recovery: the expert run closed "
+                        "loop for K env steps instead of its tracked chunk")
     args = parser.parse_args(argv)
     if args.recovery is not None:
-        for fails, (won, open_) in enumerate(expert_recovery(args.task, args.recovery, split=args.split)):
-            print(f"{args.task}: after {fails} wrong attempts the expert reaches the true goal in {won} / {open_}")
+        for fails, (won, open_) in enumerate(expert_recovery(args.task, args.recovery, split=args.split,
+                                                                  closed_loop=args.closed_loop)):
+            how = f"closed loop for {args.closed_loop} steps" if args.closed_loop else "its chunk"
+            print(f"{args.task}: after {fails} wrong attempts the expert ({how}) reaches the true goal in "
+                  f"{won} / {open_}")
         return 0
     from ccdp.evaluate.metrics import wilson_interval
     from ccdp.tasks import task_class

@@ -12,8 +12,15 @@ used as shipped (the one mend for MuJoCo 4 is :mod:`ccdp.tasks.metaworld.compat`
   ``steps_per_waypoint`` env steps by Meta-World's own controller: ``metaworld.policies.policy.move`` (gain
   10, as its scripted experts) gives the mocap displacement, the gripper command is the waypoint's fourth entry.
 - **Attempt.** One chunk (``L · steps_per_waypoint`` env steps). It succeeds when ``info["success"]`` is
-  raised at any env step. The next attempt starts where the last one ended: no reset, and a pushed object
-  stays where it went.
+  raised at any env step. Nothing is reset between attempts: a pushed object stays where it went. With
+  ``retreat`` (a task argument; its default is the task's ``retreats``) the robot then returns to its rest pose
+  as on the paper tasks, through the physics: the hand is lifted to ``RETREAT_HEIGHT``, carried back to
+  Meta-World's ``hand_init_pos`` by the same tracker, gripper open (success is not read while it moves).
+  Without it the next attempt starts from wherever the hand stopped. Reach retreats (it has no object, so every
+  attempt starts from the demonstrated start pose); push and pick-place do not: a puck left at the far side of
+  the goal range cannot be reached from above at the rest pose's approach (the scripted expert itself, sent
+  from the rest pose, stalls 0.07 m above such a puck in 6 of 10 scenes), so their hand stays where the
+  attempt left it.
 - **Demonstrations.** Meta-World's scripted expert, given the true goal (privileged), run ahead on the scene's
   own physics (the state is saved and restored): the hand position at the end of each waypoint's
   ``steps_per_waypoint`` steps and the expert's gripper command become the chunk. ``detour`` (a
@@ -46,6 +53,8 @@ from metaworld import policies  # noqa: E402
 from metaworld.env_dict import ALL_V3_ENVIRONMENTS  # noqa: E402
 from metaworld.policies.policy import move  # noqa: E402
 
+RETREAT_HEIGHT = 0.25  # the hand rises to this height before it returns to its rest pose (clear of the objects)
+RETREAT_STEPS = 80  # env steps at most per leg of the retreat (0.01 m per step at full speed)
 GAIN = 30.0  # the waypoint tracker's P gain (Meta-World's experts use 10 toward targets they recompute each step)
 MIN_OBJECT_GOAL = 0.15  # Meta-World's reset_model: object and goal at least this far apart in the plane
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -72,11 +81,14 @@ class MetaWorldTask(GymTask):
     steps_per_waypoint = 10
     default_budget = 10
     demo_args = {"detour": 0.5}
+    retreats: ClassVar[bool] = False  # the default of the ``retreat`` task argument
+    task_options = {"retreat": (bool, None, None)}
 
-    def configure(self, detour: float = 0.0) -> None:
+    def configure(self, detour: float = 0.0, retreat: bool | None = None) -> None:
         if not 0.0 <= float(detour) <= 1.0:
             raise ValueError(f"detour must lie in [0, 1], got {detour}")
         self.detour = float(detour)
+        self.retreat = self.retreats if retreat is None else bool(retreat)
 
     # ------------------------------------------------------------ the env and its scenarios
     def make_gym_env(self):
@@ -118,6 +130,30 @@ class MetaWorldTask(GymTask):
         if self.detour and self.rngs[i].random() < self.detour:
             decoy = self._decoy_goal(self.rngs[i], self.gym_env(i)._target_pos.copy())
             self._drive_expert(i, decoy, self.default_predict * self.steps_per_waypoint)
+            if self.retreat:
+                self._return_to_rest(i)
+
+    def begin_attempt(self, i: int) -> None:
+        super().begin_attempt(i)
+        if self.retreat:
+            self._return_to_rest(i)
+
+    def _return_to_rest(self, i: int) -> None:
+        """Lift the hand, then carry it to its rest pose, gripper open, through the tracker and the physics; the
+        objects stay where they are (unless the hand lets go of one). Success is not read on the way."""
+        hand = self.observe(i)[:3]
+        lift = np.r_[hand[:2], max(hand[2], RETREAT_HEIGHT)]
+        for target in (lift, np.asarray(self.gym_env(i).hand_init_pos, dtype=np.float64)):
+            for _ in range(RETREAT_STEPS):
+                obs = self.observe(i)
+                if np.linalg.norm(obs[:3] - target) < 0.005:
+                    break
+                action = np.r_[move(obs[:3], to_xyz=target, p=GAIN), -1.0].astype(np.float32)
+                self._tds[i] = self.wrappers[i].step(self._tds[i].set("action", torch.as_tensor(action)))["next"]
+                self._frame_phase[i] += 1
+                if self._frame_phase[i] >= self.frame_every:
+                    self._frame_phase[i] = 0
+                    self.frame(i)
 
     def _decoy_goal(self, rng: np.random.Generator, goal: np.ndarray) -> np.ndarray:
         low, high = self.goal_range()
@@ -236,6 +272,7 @@ class MetaWorldReach(MetaWorldTask):
     env_name = "reach-v3"
     expert = "SawyerReachV3Policy"
     feature_source = "hand"
+    retreats = True  # back to the start pose after every failed attempt (see the module docstring)
     success_radius = 0.05
     goal_bins = (2, 1, 3)
     num_modes = 6
