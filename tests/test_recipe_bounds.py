@@ -62,6 +62,10 @@ def check_refused(capsys, folder: Path, argv: list[str], where: str, key: str | 
     (["seed=9223372036854775808"], "seed", "must be < 2**63"),  # 2**63
     (["train.seed=1180591620717411303424"], "train.seed", "must be < 2**63"),
     (["seed=-1"], "seed", "must be >= 0"),
+    (["sampler={type: dpm_solver, steps: 1}"], "sampler.steps", "fewer than the solver's order (2)"),
+    (["sampler={type: dpm_solver, steps: 8, corrector: {type: smc}}"], "sampler.corrector",
+     "DPM-Solver++ without sde is deterministic"),
+    (["sampler={type: dpm_solver, sde: 1}"], "sampler.sde", "must be true or false"),
 ])
 def test_recipe_check_refuses(tmp_path, capsys, overrides, key, words):
     recipe = tmp_path / "recipe.yaml"

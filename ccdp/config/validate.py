@@ -358,7 +358,8 @@ def _check_sampling_memory(out: dict, schedule, dims: TaskDims) -> None:
     from ccdp.diffusion import SAMPLERS
 
     sampler = out["sampler"]
-    own_steps = sampler.get("steps", SAMPLERS["ddim"][1]["steps"]) if sampler["type"] == "ddim" else None
+    defaults = SAMPLERS[sampler["type"]][1]
+    own_steps = sampler.get("steps", defaults["steps"]) if "steps" in defaults else None
     steps = schedule.num_steps if own_steps is None else int(own_steps)
     corrector = sampler.get("corrector")
     factors = {"eval.batch_size": out["eval"]["batch_size"],

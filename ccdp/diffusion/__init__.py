@@ -13,11 +13,12 @@ from collections.abc import Mapping
 from typing import Any
 
 from ccdp.diffusion.correctors import Corrector, LangevinCorrector, SMCCorrector
+from ccdp.diffusion.dpm_solver import DPMSolverSampler
 from ccdp.diffusion.samplers import DDIMSampler, DDPMSampler, Sampler, StepOutput, draw_normal
 from ccdp.diffusion.schedule import NoiseSchedule
 from ccdp.errors import RecipeError
 
-__all__ = ["NoiseSchedule", "Sampler", "StepOutput", "DDPMSampler", "DDIMSampler", "draw_normal", "Corrector",
+__all__ = ["NoiseSchedule", "Sampler", "StepOutput", "DDPMSampler", "DDIMSampler", "DPMSolverSampler", "draw_normal", "Corrector",
            "SMCCorrector", "LangevinCorrector", "build_schedule", "build_sampler", "without_corrector", "build_corrector"]
 
 # name -> (constructor, {option: default}) ; options are passed on by keyword.
@@ -28,6 +29,7 @@ SCHEDULES = {
 SAMPLERS = {
     "ddpm": (DDPMSampler, {"variance": "beta_tilde", "clip_x0": 1.0}),
     "ddim": (DDIMSampler, {"steps": 10, "eta": 0.0, "clip_x0": 1.0}),
+    "dpm_solver": (DPMSolverSampler, {"steps": 10, "order": 2, "sde": False, "clip_x0": 1.0}),
 }
 CORRECTORS = {
     "smc": (SMCCorrector, {"particles": 8, "ess_threshold": 0.5}),
@@ -106,9 +108,11 @@ def build_corrector(spec: Mapping | None, section: str = "sampler.corrector") ->
 
 
 def build_sampler(spec: Mapping, schedule: NoiseSchedule) -> Sampler:
-    """``{type: ddpm, variance: beta_tilde | beta}`` or ``{type: ddim, steps: 10, eta: 0.0}`` -> Sampler.
+    """``{type: ddpm, variance: beta_tilde | beta}``, ``{type: ddim, steps: 10, eta: 0.0}`` or
+    ``{type: dpm_solver, steps: 10, order: 2, sde: false}`` (DPM-Solver++(2M); steps at least its order; sde:
+    its stochastic variant) -> Sampler.
 
-    ``type`` defaults to ddpm; both take ``clip_x0`` (default 1.0; null or false disables)
+    ``type`` defaults to ddpm; all take ``clip_x0`` (default 1.0; null or false disables)
     and ``corrector`` (see :func:`build_corrector`; SMC needs a stochastic step, so DDIM
     with eta = 0 refuses it). Errors name the key under ``sampler.``.
     """
@@ -121,10 +125,19 @@ def build_sampler(spec: Mapping, schedule: NoiseSchedule) -> Sampler:
         _number(options["steps"], "sampler.steps", integer=True, low=1, high=schedule.num_steps)
     if "eta" in options:
         _number(options["eta"], "sampler.eta", low=0)
+    if "order" in options:
+        _number(options["order"], "sampler.order", integer=True, low=1, high=2)
+        if not isinstance(options["sde"], bool):
+            raise RecipeError(f"must be true or false, got {options['sde']!r}", key="sampler.sde")
+        if options["steps"] < options["order"]:
+            raise RecipeError(f"{options['steps']} steps are fewer than the solver's order ({options['order']}): "
+                              f"a second-order step needs the step before it", key="sampler.steps")
     corrector = build_corrector(spec.get("corrector"))
-    if corrector is not None and corrector.needs_stochastic_step() and options.get("eta", 1.0) == 0:
-        raise RecipeError(f"{spec['corrector']['type']} needs a stochastic step: DDIM with eta = 0 is "
-                          "deterministic, so resampled particles would stay copies; use eta > 0 or ddpm",
+    deterministic = options.get("eta", 1.0) == 0 or options.get("sde", True) is False
+    if corrector is not None and corrector.needs_stochastic_step() and deterministic:
+        what = "DPM-Solver++ without sde is" if constructor is DPMSolverSampler else "DDIM with eta = 0 is"
+        raise RecipeError(f"{spec['corrector']['type']} needs a stochastic step: {what} deterministic, so "
+                          "resampled particles would stay copies; use sde: true, ddim with eta > 0, or ddpm",
                           key="sampler.corrector")
     return constructor(schedule, **options, corrector=corrector)
 
