@@ -4,8 +4,8 @@ The geometry and composition of ``correctors.py``: four modes at (±0.5, ±0.5),
 uniform over the modes and three recovery experts each keeping 2.5 % on its failed mode, composed as CCDP does
 (w = 1). The exact product puts 13/16 on the remaining mode; what a sampler of the composed ε reaches is its
 own figure (plain 100-step DDPM does not reach the product either: the sum of the experts' ε is not the
-product's ε at the noisier levels). For DDPM (100 steps), DDIM (η = 0) and DPM-Solver++(2M) at 1, 2, 4, 8, 16
-and 100 steps this prints the remaining-mode share with its standard error, its difference from 100-step
+product's ε at the noisier levels). For DDPM (100 steps), and at 1, 2, 4, 8, 16 and 100 steps DDIM (η = 0 and
+η = 1), DPM-Solver++(2M) and its stochastic variant (SDE), this prints the remaining-mode share with its standard error, its difference from 100-step
 DDPM's, and the ε evaluations per sample. One run, one seed; the shares of different samplers come from
 different noise.
 
@@ -43,8 +43,11 @@ def main(argv=None) -> None:
     print(f"exact product 0.8125; DDPM 100 steps {reference:.3f} ± {se(reference):.3f}; {args.scenes} samples each")
     print(f"{'sampler':<26}{'ε calls':>8}{'share':>8}{'± SE':>7}{'− DDPM':>8}")
     for steps in [int(s) for s in args.steps.split(",")]:
-        rows = [(f"DDIM {steps}", DDIMSampler(schedule, steps=steps))]
-        rows.append((f"DPM-Solver++(2M) {steps}", DPMSolverSampler(schedule, steps=steps, order=min(2, steps))))
+        order = min(2, steps)
+        rows = [(f"DDIM η=0 {steps}", DDIMSampler(schedule, steps=steps)),
+                (f"DPM-Solver++(2M) {steps}", DPMSolverSampler(schedule, steps=steps, order=order)),
+                (f"DDIM η=1 {steps}", DDIMSampler(schedule, steps=steps, eta=1.0)),
+                (f"SDE-DPM-Solver++(2M) {steps}", DPMSolverSampler(schedule, steps=steps, order=order, sde=True))]
         for name, sampler in rows:
             value, calls = share(sampler, schedule, args.scenes, args.seed)
             print(f"{name:<26}{calls:>8}{value:>8.3f}{se(value):>7.3f}{value - reference:>+8.3f}")
