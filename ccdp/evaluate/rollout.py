@@ -55,11 +55,15 @@ from ccdp.util.devices import resolve_device
 
 def make_eval_env(recipe: Recipe, batch_size: int, seed: int, split: str = "test",
                   first_episode: int = 0) -> TransformedEnv:
-    """The task env (episodes ``first_episode`` … of the ``split`` stream) under the recipe's failure memory."""
+    """The task env (episodes ``first_episode`` … of the ``split`` stream) under the recipe's failure memory.
+
+    Each scene plays one episode, then idles (``episodes_per_scene=1``): the metrics read each scene's first
+    episode, and a collector steps every scene until it has ``B × max_steps`` frames, so without it a scene
+    solved at attempt k would run the physics of another ``max_steps − k`` steps for nothing."""
     h = recipe.horizon
     env = make_env(recipe.task, batch_size=batch_size, seed=seed, split=split, first_episode=first_episode,
                    history=h.history, predict=h.predict, execute=h.execute,
-                   max_attempts=recipe.eval["max_attempts"], **recipe.task_args)
+                   max_attempts=recipe.eval["max_attempts"], episodes_per_scene=1, **recipe.task_args)
     return TransformedEnv(env, FailureMemory(recipe.failures["feature"], failure_feature_dim(recipe),
                                              recipe.failures["max_failures"], records=env.memory_records))
 

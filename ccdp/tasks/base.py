@@ -131,6 +131,7 @@ class TaskEnv(EnvBase):
         predict: int | None = None,
         execute: int | None = None,
         max_attempts: int | None = None,
+        episodes_per_scene: int | None = None,
         device: str = "cpu",
         **task_args: Any,
     ):
@@ -146,6 +147,12 @@ class TaskEnv(EnvBase):
         scenario_seed(self.name, split, 0, 0)  # validates the split
         self.split = split
         self.first_episode = int(first_episode)
+        # A scene that has played this many episodes idles: its resets and steps no longer run the physics or
+        # draw a scenario, and each step reports done (an evaluation reads each scene's first episode only, while
+        # a collector steps every scene until it has its frames). None: every reset starts the next episode.
+        self.episodes_per_scene = None if episodes_per_scene is None else int(episodes_per_scene)
+        self._played = np.zeros(batch_size, dtype=np.int64)
+        self._idle = np.zeros(batch_size, dtype=bool)
 
         self.models, self.datas = self._make_scenes(batch_size)
         self.scenarios: list[Any] = [None] * batch_size
@@ -332,6 +339,10 @@ class TaskEnv(EnvBase):
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict["_reset"].reshape(B).cpu().numpy().astype(bool)
         for i in np.flatnonzero(mask):
+            if self.episodes_per_scene is not None and self._played[i] >= self.episodes_per_scene:
+                self._idle[i] = True
+                continue
+            self._played[i] += 1
             episode = int(self._next_episode[i])
             self._next_episode[i] += B
             self.episodes[i] = episode
@@ -369,6 +380,9 @@ class TaskEnv(EnvBase):
         final = np.zeros((B, self.final_state_dim))
         primitive = np.zeros((B, max(self.num_primitives, 1)))
         for i in range(B):
+            if self._idle[i]:
+                failure[i] = False
+                continue
             states = self.execute(i, actions[i])
             self._push_history(i, actions[i], states)
             result = self.outcome(i)
@@ -383,7 +397,7 @@ class TaskEnv(EnvBase):
                 self._attempts[i] += 1
             if result.attempt_over and not result.success and self._attempts[i] < self.max_attempts:
                 self.begin_attempt(i)  # after a failure or a reached sub-goal, the next attempt starts at rest
-        truncated = ~success & (self._attempts >= self.max_attempts)
+        truncated = (~success & (self._attempts >= self.max_attempts)) | self._idle
         col = lambda a: torch.as_tensor(a, dtype=torch.bool).reshape(B, 1)  # noqa: E731
         out = self._observation_td(final_states=final)
         out.update({
