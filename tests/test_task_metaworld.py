@@ -186,3 +186,65 @@ def test_exact_avoidance_target_and_random_search_at_the_budgets():
         assert len(exact) == len(random) == budget
         assert np.all(np.diff(exact) >= 0) and np.all(np.diff(random) >= 0)
         assert exact[-1] >= 0.895 and exact[-1] > random[-1] + 0.05, (task, exact[-1], random[-1])
+
+
+def _collect_with_minari(tmp_path, monkeypatch, scenarios, goal_visible=True):
+    """Record one episode per scenario with Minari's own DataCollector on the raw reach-v3 env, driven by
+    Meta-World's scripted expert; returns the dataset folder (its ``data/`` inside)."""
+    pytest.importorskip("jax")  # Minari's DataCollector needs it (minari[create])
+    import metaworld
+    from metaworld import policies
+    from metaworld.env_dict import ALL_V3_ENVIRONMENTS
+    from minari import DataCollector
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    raw = ALL_V3_ENVIRONMENTS["reach-v3"]()
+    collector = DataCollector(raw, record_infos=False)  # Meta-World's reset info has none of its step keys
+    for i, scenario in enumerate(scenarios):
+        raw.set_task(metaworld.Task(env_name="reach-v3", data=pickle.dumps({
+            "env_cls": type(raw), "rand_vec": np.r_[scenario["object"], scenario["goal"]],
+            "partially_observable": not goal_visible})))
+        obs, _ = collector.reset(seed=i)
+        policy = policies.SawyerReachV3Policy()
+        goal = np.asarray(scenario["goal"])
+        for _ in range(100):
+            obs, *_ = collector.step(policy.get_action(np.r_[obs[:-3], goal]))
+    dataset = collector.create_dataset(dataset_id="metaworld/reach-v3-expert-v0", algorithm_name="scripted")
+    return Path(dataset.spec.data_path).parent
+
+
+def test_a_dataset_minari_recorded_on_the_raw_env_imports_and_trains(tmp_path, monkeypatch):
+    """Minari's DataCollector on reach-v3 (the goal visible in its observations), cut into the task's decisions
+    by ``ccdp demos import``: each first decision is what ccdp's own demonstrator records in that scenario, and
+    ``ccdp train --demos`` trains on it."""
+    from ccdp.cli.parser import main
+    from ccdp.demos.dataset import load_demos
+
+    env = make_env("metaworld_reach", batch_size=4, seed=0, split="demo")
+    demonstrated = ScriptedDemonstrator(env)(env.reset())
+    folder = _collect_with_minari(tmp_path, monkeypatch, env.scenarios)
+    out = tmp_path / "demos"
+    assert main(["demos", "import", str(folder), "--task", "metaworld_reach", "--out", str(out)]) == 0
+    data, meta = load_demos(out, task="metaworld_reach")
+    first = torch.stack([torch.nonzero(data["episode"] == e)[0, 0] for e in range(4)])
+    assert torch.allclose(data["action_chunk"][first], demonstrated["action_chunk"], atol=1e-6)
+    assert torch.allclose(data["observation"][first], demonstrated["observation"], atol=1e-6)
+    assert torch.all(data["observation"][:, -3:] == 0)  # hidden again, as the task hides it
+    assert np.allclose(data["scenario", "goal"][first].numpy(), [s["goal"] for s in env.scenarios], atol=1e-6)
+    assert meta["episodes"] == 4 and meta["seed"] is None
+    recipe = ROOT / "recipes" / "metaworld_reach" / "dp.yaml"
+    assert main(["train", str(recipe), "--demos", str(out), "--out", str(tmp_path / "run"), "--quick",
+                 "--set", "train.steps=20"]) == 0
+    assert (tmp_path / "run" / "TRAINED").is_file()
+
+
+def test_a_raw_dataset_with_the_goal_hidden_is_refused_naming_why(tmp_path, monkeypatch, capsys):
+    from ccdp.cli.parser import main
+
+    env = make_env("metaworld_reach", batch_size=1, seed=0, split="demo")
+    env.reset()
+    folder = _collect_with_minari(tmp_path, monkeypatch, env.scenarios, goal_visible=False)
+    assert main(["demos", "import", str(folder), "--task", "metaworld_reach", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "episode 0: the goal is zeroed" in err[0] and "partially_observable=False" in err[0]
+    assert not (tmp_path / "x").exists()

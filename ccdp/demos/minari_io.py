@@ -13,6 +13,11 @@ decision. Exported, episode *e* holds, for its T decisions:
 
 Imported, the rows come back in order with every tensor byte for byte (``tests/test_minari.py``). A Minari
 dataset that lacks a field the task needs is refused (:class:`~ccdp.errors.DataError`, exit 2) naming it.
+
+A dataset that Minari's own ``DataCollector`` recorded on a task's gymnasium env (one step per env step, no
+``ccdp_meta``) is imported where the task says how to cut an episode of env steps into its decisions
+(``decisions_from_env_steps``, e.g. the Meta-World tasks): the dataset then starts the task's ``demo`` stream
+nowhere (``seed`` null), so training holds out none of it for the validation loss.
 """
 
 from __future__ import annotations
@@ -110,6 +115,9 @@ def import_minari(path: str | Path, task: str) -> tuple[TensorDict, dict]:
     dataset = minari.MinariDataset(data_dir)
     stored = dataset.storage.metadata
     if "ccdp_meta" not in stored:
+        cls = task_class(task)
+        if hasattr(cls, "decisions_from_env_steps"):
+            return _import_env_steps(dataset, path, cls)
         raise DataError(f"{path}: missing 'ccdp_meta' (the task, horizon and seed a ccdp dataset records)")
     meta = json.loads(stored["ccdp_meta"])
     if meta.get("task") != task:
@@ -140,4 +148,39 @@ def import_minari(path: str | Path, task: str) -> tuple[TensorDict, dict]:
         raise DataError(f"{path}: holds no episode")
     data = torch.cat(rows)
     meta = {**meta, "rows": data.batch_size[0], "imported_from": str(path)}
+    return data, meta
+
+
+def _import_env_steps(dataset, path: Path, cls) -> tuple[TensorDict, dict]:
+    """A dataset of raw env steps (Minari's ``DataCollector`` on the task's gymnasium env), cut into decisions by
+    ``cls.decisions_from_env_steps`` at the task's default horizon."""
+    from ccdp.demos.dataset import FORMAT_VERSION
+
+    L = cls.default_predict
+    rows, dropped = [], 0
+    for episode in dataset.iterate_episodes():
+        try:
+            cut = cls.decisions_from_env_steps(episode.observations, episode.actions, L)
+        except ValueError as err:
+            raise DataError(f"{path}: episode {episode.id}: {err}") from None
+        if cut is None:
+            dropped += 1
+            continue
+        T = len(cut["observation"])
+        f32 = lambda name: torch.as_tensor(cut[name], dtype=torch.float32)  # noqa: E731
+        rows.append(TensorDict({
+            keys.OBSERVATION: f32("observation"), keys.ACTION_CHUNK: f32("action_chunk"),
+            keys.MODE: torch.as_tensor(cut["mode"], dtype=torch.long), keys.FINAL_STATE: f32("final_state"),
+            EPISODE: torch.full((T,), int(episode.id), dtype=torch.long),
+            keys.SCENARIO: TensorDict({"object": f32("scenario/object"), "goal": f32("scenario/goal")},
+                                      batch_size=[T]),
+        }, batch_size=[T]))
+    if not rows:
+        raise DataError(f"{path}: no episode reaches the goal ({dropped} episodes of env steps, all dropped)")
+    data = torch.cat(rows)
+    meta = {"format": FORMAT_VERSION, "task": cls.name, "episodes": len(rows), "seed": None, "split": "demo",
+            "first_episode": None, "next_episode": None,
+            "horizon": {"history": 0, "predict": L, "execute": cls.default_execute},
+            "rows": data.batch_size[0], "dropped_unsuccessful": dropped, "action_dim": cls.action_dim,
+            "obs_dim": cls.obs_dim, "imported_from": str(path), "recorded_by": "minari DataCollector (env steps)"}
     return data, meta

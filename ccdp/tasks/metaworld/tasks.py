@@ -227,6 +227,40 @@ class MetaWorldTask(GymTask):
         return np.stack([np.r_[hand, action[3]] for action, hand in ends])
 
     @classmethod
+    def decisions_from_env_steps(cls, observations: np.ndarray, actions: np.ndarray, predict: int) -> dict | None:
+        """One raw episode of env steps (a Minari dataset recorded on the gymnasium env with its goal visible,
+        ``partially_observable=False``: ``observations`` [T + 1, 39], ``actions`` [T, 4]) cut into this task's
+        decisions, as :meth:`demonstrate` records them: every ``predict · steps_per_waypoint`` env steps, the
+        observation (goal zeroed) and the chunk of the hand positions at each waypoint's last step with that step's
+        gripper command, up to the decision during which the hand (reach) or the object comes within the success
+        radius of the goal. The scenario is read from the first observation (object, goal). Returns arrays
+        ``observation``, ``action_chunk``, ``mode``, ``final_state``, ``scenario/object``, ``scenario/goal``, or
+        None for an episode that never succeeds (dropped, as the recorder drops them). ValueError where the goal
+        is not in the observations."""
+        obs, act = np.asarray(observations, dtype=np.float64), np.asarray(actions, dtype=np.float64)
+        if obs.ndim != 2 or obs.shape[1] != cls.obs_dim or act.shape != (len(obs) - 1, cls.action_dim):
+            raise ValueError(f"expected observations [T + 1, {cls.obs_dim}] and actions [T, {cls.action_dim}], got "
+                             f"{list(obs.shape)} and {list(act.shape)}")
+        goal = obs[0, -3:].copy()
+        if not np.any(goal):
+            raise ValueError("the goal is zeroed in the observations: record with partially_observable=False, "
+                             "so that each episode's scenario can be read")
+        where = (lambda o: o[..., :3]) if cls.feature_source == "hand" else (lambda o: o[..., 4:7])
+        span, S = predict * cls.steps_per_waypoint, cls.steps_per_waypoint
+        rows = []
+        for t in range(0, len(act) - span + 1, span):
+            ends = t + S * np.arange(1, predict + 1)
+            observation = obs[t].copy()
+            observation[-3:] = 0.0  # hidden, as the task's own observation hides it
+            rows.append((observation, np.c_[obs[ends, :3], act[ends - 1, 3]], where(obs[t + span])))
+            if (np.linalg.norm(where(obs[t + 1: t + span + 1]) - goal, axis=-1) <= cls.success_radius).any():
+                n = len(rows)
+                return {"observation": np.stack([r[0] for r in rows]), "action_chunk": np.stack([r[1] for r in rows]),
+                        "mode": np.full(n, cls.goal_cell(goal)), "final_state": np.stack([r[2] for r in rows]),
+                        "scenario/object": np.tile(obs[0, 4:7], (n, 1)), "scenario/goal": np.tile(goal, (n, 1))}
+        return None
+
+    @classmethod
     def goal_cell(cls, goal: np.ndarray) -> int:
         """DP*'s region of a goal: its cell in a grid of ``goal_bins`` over the goal range (row-major)."""
         low, high = cls.goal_range()
