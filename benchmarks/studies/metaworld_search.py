@@ -16,6 +16,7 @@ its experts. Prints success by attempt and the mean attempts, with Wilson 95 % i
     python benchmarks/studies/metaworld_search.py metaworld_reach [--episodes 100] [--demos DIR] [--split test]
     python benchmarks/studies/metaworld_search.py metaworld_push --recovery 3   # the expert after wrong attempts
     python benchmarks/studies/metaworld_search.py metaworld_push --recovery 3 --closed-loop 500   # … run closed loop
+    python benchmarks/studies/metaworld_search.py metaworld_push --recovery 1 --closed-loop 400 --retreat on
 """
 
 from __future__ import annotations
@@ -71,18 +72,19 @@ def search(task: str, searcher: str, goals: np.ndarray, episodes: int, split: st
 
 
 def expert_recovery(task: str, wrong: int, scenes: int = 20, split: str = "test", seed: int = 0,
-                    closed_loop: int | None = None) -> list[tuple[int, int]]:
+                    closed_loop: int | None = None, retreat: bool | None = None) -> list[tuple[int, int]]:
     """After 0 … ``wrong`` attempts toward decoy goals (the expert's own chunks), does the expert's chunk toward
     the true goal succeed? With ``closed_loop`` = K, instead: does Meta-World's expert itself, run closed loop
     for K env steps toward the true goal (every step, not one tracked chunk), succeed? Returns (successes, scenes
-    still open) for each count of wrong attempts."""
+    still open) for each count of wrong attempts. ``retreat``: the task argument (None: the task's default)."""
     from ccdp.tasks import make_env, task_class
 
     predict = task_class(task).default_predict
     rng = np.random.default_rng(seed)
     counts = []
     for fails in range(wrong + 1):
-        env = make_env(task, batch_size=scenes, seed=seed, split=split)
+        env = make_env(task, batch_size=scenes, seed=seed, split=split,
+                       **({} if retreat is None else {"retreat": retreat}))
         td = env.reset()
         for _ in range(fails):
             chunks = np.stack([env.expert_chunk(i, env._decoy_goal(rng, env.gym_env(i)._target_pos.copy()), predict)
@@ -126,10 +128,14 @@ def main(argv=None) -> int:
                         "after 0 … N wrong attempts (20 scenes)?")
     parser.add_argument("--closed-loop", type=int, metavar="K", help="with --recovery: the expert run closed "
                         "loop for K env steps instead of its tracked chunk")
+    parser.add_argument("--retreat", choices=["on", "off"], help="with --recovery: the hand returns to its rest "
+                        "pose after each wrong attempt, or stays (default: the task's own setting)")
     args = parser.parse_args(argv)
     if args.recovery is not None:
         for fails, (won, open_) in enumerate(expert_recovery(args.task, args.recovery, split=args.split,
-                                                                  closed_loop=args.closed_loop)):
+                                                                  closed_loop=args.closed_loop,
+                                                                  retreat=None if args.retreat is None
+                                                                  else args.retreat == "on")):
             how = f"closed loop for {args.closed_loop} steps" if args.closed_loop else "its chunk"
             print(f"{args.task}: after {fails} wrong attempts the expert ({how}) reaches the true goal in "
                   f"{won} / {open_}")
