@@ -1,5 +1,6 @@
-"""``--device cpu | cuda | cuda:N`` (README "Devices"): bad input exits 2, nothing is pinned to the CPU, a run
-trained on one device loads on another. The CUDA test runs where CUDA is present and is skipped elsewhere."""
+"""``--device cpu | cuda | cuda:N`` (docs/usage.md, "Devices, processes, training logs"): bad input exits 2,
+nothing is pinned to the CPU, a run trained on one device loads on another. The CUDA test runs where CUDA is
+present and is skipped elsewhere."""
 
 import copy
 import json

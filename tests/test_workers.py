@@ -1,5 +1,5 @@
 """``--workers W``: the evaluation's scenes spread over W processes (TorchRL's MultiSyncCollector) give the
-results JSON of one process, byte for byte (README "Scaling out")."""
+results JSON of one process, byte for byte (docs/usage.md, "Devices, processes, training logs")."""
 
 import json
 

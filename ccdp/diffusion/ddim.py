@@ -12,6 +12,12 @@ import torch
 from ccdp.diffusion.sampler_base import Sampler
 from ccdp.diffusion.schedule import NoiseSchedule
 
+
+def evenly_spaced(schedule: NoiseSchedule, steps: int) -> torch.Tensor:
+    """``steps`` of the T training timesteps, ``linspace(T-1, 0, steps).round()`` (long, descending)."""
+    last = schedule.num_steps - 1
+    return torch.linspace(last, 0, steps, dtype=torch.float64).round().long().to(schedule.betas.device)
+
 if TYPE_CHECKING:
     from ccdp.diffusion.correctors import Corrector
 
@@ -43,8 +49,7 @@ class DDIMSampler(Sampler):
         return self.eta > 0
 
     def timesteps(self) -> torch.Tensor:
-        last = self.schedule.num_steps - 1
-        return torch.linspace(last, 0, self.steps, dtype=torch.float64).round().long().to(self.schedule.betas.device)
+        return evenly_spaced(self.schedule, self.steps)
 
     def coefficients_key(self) -> tuple:
         return (self.eta,)

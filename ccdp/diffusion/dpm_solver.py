@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING
 
 import torch
 
+from ccdp.diffusion.ddim import evenly_spaced
 from ccdp.diffusion.sampler_base import Sampler
 from ccdp.diffusion.schedule import NoiseSchedule
 
@@ -65,8 +66,7 @@ class DPMSolverSampler(Sampler):
         return self.sde
 
     def timesteps(self) -> torch.Tensor:
-        last = self.schedule.num_steps - 1
-        return torch.linspace(last, 0, self.steps, dtype=torch.float64).round().long().to(self.schedule.betas.device)
+        return evenly_spaced(self.schedule, self.steps)
 
     def coefficients_key(self) -> tuple:
         return (self.order, self.sde)

@@ -42,12 +42,12 @@ from typing import Any, Callable, ClassVar
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from ccdp import keys
 from ccdp.tasks.outcome import Demonstration, Outcome  # noqa: F401  (re-exported: tasks import them from here)
 from ccdp.tasks.scenarios import SPLITS, scenario_seed  # noqa: F401  (SPLITS re-exported)
+from ccdp.tasks.specs import task_specs
 
 import mujoco  # noqa: E402  (ccdp/__init__.py sets MUJOCO_GL=egl before any mujoco import)
 
@@ -296,31 +296,7 @@ class TaskEnv(EnvBase):
 
     # -------------------------------------------------------------- specs
     def _make_specs(self) -> None:
-        B = self.batch_size
-        flag = lambda: Binary(n=1, shape=(*B, 1), dtype=torch.bool)  # noqa: E731
-        obs = {
-            keys.OBSERVATION: Unbounded(shape=(*B, self.obs_dim)),
-            keys.SUCCESS: flag(),
-            keys.FAILURE: flag(),
-            keys.IMPLICIT_OK: flag(),
-            keys.IMPLICIT_COUNTS: flag(),
-            keys.SUBGOAL_REACHED: flag(),
-            keys.SUBGOALS: Unbounded(shape=(*B, 1), dtype=torch.long),
-            keys.ATTEMPT: Unbounded(shape=(*B, 1), dtype=torch.long),
-            keys.EPISODE: Unbounded(shape=(*B, 1), dtype=torch.long),
-            keys.FINAL_STATE: Unbounded(shape=(*B, self.final_state_dim)),
-        }
-        if self.history_len:
-            obs[keys.HISTORY] = Unbounded(shape=(*B, self.history_dim))
-        if self.num_primitives:
-            obs[keys.PRIMITIVE] = Unbounded(shape=(*B, self.num_primitives))
-        self.observation_spec = Composite(obs, shape=B)
-        low = torch.tensor(self.action_low, dtype=torch.float32).expand(*B, self.execute_len, -1)
-        high = torch.tensor(self.action_high, dtype=torch.float32).expand(*B, self.execute_len, -1)
-        self.action_spec = Bounded(low=low.clone(), high=high.clone(), shape=(*B, self.execute_len, self.action_dim))
-        self.reward_spec = Unbounded(shape=(*B, 1))
-        done = lambda: Categorical(n=2, shape=(*B, 1), dtype=torch.bool)  # noqa: E731
-        self.done_spec = Composite(done=done(), terminated=done(), truncated=done(), shape=B)
+        self.observation_spec, self.action_spec, self.reward_spec, self.done_spec = task_specs(self)
 
     # ---------------------------------------------------------- torchrl API
     def _set_seed(self, seed: int | None) -> None:
@@ -381,7 +357,6 @@ class TaskEnv(EnvBase):
         primitive = np.zeros((B, max(self.num_primitives, 1)))
         for i in range(B):
             if self._idle[i]:
-                failure[i] = False
                 continue
             states = self.execute(i, actions[i])
             self._push_history(i, actions[i], states)

@@ -115,21 +115,26 @@ class GymTask(TaskEnv):
 
     def execute(self, i: int, chunk: np.ndarray) -> np.ndarray:
         """Track each waypoint of ``chunk`` for ``steps_per_waypoint`` env steps (stops at the first success)."""
-        wrapper, states = self.wrappers[i], []
+        states = []
         for waypoint in chunk:
             for _ in range(self.steps_per_waypoint if not self._succeeded[i] else 0):
-                td = self._tds[i]
-                action = self.waypoint_action(i, waypoint, td["observation"].numpy().astype(np.float64))
-                td.set("action", torch.as_tensor(action, dtype=wrapper.action_spec.dtype))
-                self._tds[i] = nxt = wrapper.step(td)["next"]
-                self._succeeded[i] |= bool(nxt["success"].item())
-                self._frame_phase[i] += 1
-                if self._frame_phase[i] >= self.frame_every:
-                    self._frame_phase[i] = 0
-                    self.frame(i)
+                action = self.waypoint_action(i, waypoint, self.observe(i))
+                self._succeeded[i] |= bool(self.step_scene(i, action)["success"].item())
             states.append(self.observe(i))
         self._chunks[i] += 1
         return np.stack(states)
+
+    def step_scene(self, i: int, action: np.ndarray) -> TensorDictBase:
+        """One env step of scene ``i`` through its wrapper (a video frame every ``frame_every`` of them); returns
+        the step's ``next`` tensordict, which becomes the scene's current one."""
+        wrapper = self.wrappers[i]
+        td = self._tds[i].set("action", torch.as_tensor(action, dtype=wrapper.action_spec.dtype))
+        self._tds[i] = nxt = wrapper.step(td)["next"]
+        self._frame_phase[i] += 1
+        if self._frame_phase[i] >= self.frame_every:
+            self._frame_phase[i] = 0
+            self.frame(i)
+        return nxt
 
     def outcome(self, i: int) -> Outcome:
         success = bool(self._succeeded[i])

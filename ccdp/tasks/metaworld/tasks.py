@@ -17,10 +17,10 @@ used as shipped (the one mend for MuJoCo 4 is :mod:`ccdp.tasks.metaworld.compat`
   as on the paper tasks, through the physics: the hand is lifted to ``RETREAT_HEIGHT``, carried back to
   Meta-World's ``hand_init_pos`` by the same tracker, gripper open (success is not read while it moves).
   Without it the next attempt starts from wherever the hand stopped. Reach retreats (it has no object, so every
-  attempt starts from the demonstrated start pose); push and pick-place do not: a puck left at the far side of
-  the goal range cannot be reached from above at the rest pose's approach (the scripted expert itself, sent
-  from the rest pose, stalls 0.07 m above such a puck in 6 of 10 scenes), so their hand stays where the
-  attempt left it.
+  attempt starts from the demonstrated start pose); push and pick-place do not: from the rest pose a puck left
+  at the far side of the goal range is out of the scripted expert's reach (after one wrong attempt it recovers
+  in 5 of 20 push scenes with a retreat, 11 without: ``benchmarks/studies/metaworld_search.py metaworld_push
+  --recovery 1 --closed-loop 400 --retreat on|off``), so their hand stays where the attempt left it.
 - **Demonstrations.** Meta-World's scripted expert, given the true goal (privileged), run ahead on the scene's
   own physics (the state is saved and restored): the hand position at the end of each waypoint's
   ``steps_per_waypoint`` steps and the expert's gripper command become the chunk. ``detour`` (a
@@ -148,12 +148,7 @@ class MetaWorldTask(GymTask):
                 obs = self.observe(i)
                 if np.linalg.norm(obs[:3] - target) < 0.005:
                     break
-                action = np.r_[move(obs[:3], to_xyz=target, p=GAIN), -1.0].astype(np.float32)
-                self._tds[i] = self.wrappers[i].step(self._tds[i].set("action", torch.as_tensor(action)))["next"]
-                self._frame_phase[i] += 1
-                if self._frame_phase[i] >= self.frame_every:
-                    self._frame_phase[i] = 0
-                    self.frame(i)
+                self.step_scene(i, np.r_[move(obs[:3], to_xyz=target, p=GAIN), -1.0])
 
     def _decoy_goal(self, rng: np.random.Generator, goal: np.ndarray) -> np.ndarray:
         low, high = self.goal_range()
