@@ -263,29 +263,32 @@ def eps_tables(experts, composed, single, args, action_shape, z_dim, device) -> 
             goal = f"  ({verdict} the goal ≤ 2.00x)" if batch == 1 else ""
             print(f"batch {batch:>3}: N=16 / N=1 = {c:.2f}x composed, {lp:.2f}x loop{goal}")
 
-    print("\nwhere the time goes (composed, N=16): each part timed alone, medians")
+    print("\nwhere the time goes: the composed ε against the sum of its experts' bare calls (Expert.predict: prior,"
+          " state, history, and one recovery call on the B·N failure rows when N > 0), timed round-robin, medians")
     with torch.no_grad():
         for batch in args.batches:
-            td = make_td(batch, 16, action_shape, args.obs_dim, args.history_dim, z_dim, device)
-            noisy, t = td[keys.NOISY_ACTION], td[keys.TIMESTEP]
-            cond = {"observation": td[keys.OBSERVATION], "history": td[keys.HISTORY]}
-            members = td[keys.FAILURE_FEATURES].flatten(0, 1)
-            noisy_m, t_m = noisy.repeat_interleave(16, 0), t.repeat_interleave(16, 0)
-            parts = measure_round_robin(
-                {
-                    "composed": lambda: composed(td),
-                    "prior+state+history": lambda: [experts[n].predict(noisy, t, cond) for n in ("prior", "state", "history")],
-                    "recovery foreach call": lambda: experts["recovery"].predict(noisy_m, t_m, {"failure": members}),
-                },
-                args.repeats, args.warmup, args.budget, device,
-            )
-            total = parts["composed"]
-            others, foreach = parts["prior+state+history"], parts["recovery foreach call"]
-            overhead = max(total - others - foreach, 0.0)
-            print(f"batch {batch:>3}: total {total * 1e3:.3f} ms = 3 other experts {others * 1e3:.3f} ms "
-                  f"({others / total:.0%}) + recovery foreach call on {batch * 16} rows {foreach * 1e3:.3f} ms "
-                  f"({foreach / total:.0%}) + gather/scatter/guards {overhead * 1e3:.3f} ms ({overhead / total:.0%})")
-
+            for n in (0, 16):
+                td = make_td(batch, n, action_shape, args.obs_dim, args.history_dim, z_dim, device)
+                noisy, t = td[keys.NOISY_ACTION], td[keys.TIMESTEP]
+                cond = {"observation": td[keys.OBSERVATION], "history": td[keys.HISTORY]}
+                members = td[keys.FAILURE_FEATURES].flatten(0, 1)
+                noisy_m, t_m = noisy.repeat_interleave(n, 0), t.repeat_interleave(n, 0)
+                fns = {"composed": lambda td=td: composed(td),
+                       "prior+state+history": lambda noisy=noisy, t=t, cond=cond: [
+                           experts[e].predict(noisy, t, cond) for e in ("prior", "state", "history")]}
+                if n:
+                    fns["recovery foreach call"] = lambda a=noisy_m, k=t_m, m=members: experts["recovery"].predict(
+                        a, k, {"failure": m})
+                parts = measure_round_robin(fns, args.repeats, args.warmup, args.budget, device)
+                total = parts["composed"]
+                others, foreach = parts["prior+state+history"], parts.get("recovery foreach call", 0.0)
+                bare = others + foreach
+                ratio = total / bare
+                verdict = "meets" if ratio <= 1.3 else "MISSES"
+                print(f"batch {batch:>3}, N = {n:>2}: composed {total * 1e3:.3f} ms = {ratio:.2f}x the bare calls "
+                      f"{bare * 1e3:.3f} ms (3 experts {others * 1e3:.3f} + recovery on {batch * n} rows "
+                      f"{foreach * 1e3:.3f}); composition's own share {max(total - bare, 0.0) / total:.0%}"
+                      f"  ({verdict} the goal ≤ 1.30x)")
 
 if __name__ == "__main__":
     main()

@@ -5,7 +5,8 @@ sweep, this evaluates the run on ``--split`` (val by default: the split choices 
 success rate with its Wilson 95 % interval, the mean attempts, the ε̂ evaluations per attempt and the
 evaluation's wall seconds, all measured in this one run, with the run's own sampler first as the reference and
 each row's wall-time ratio to it. Samplers: ``ddpm`` (the 100-step ancestral sampler), ``dpm:N`` (DPM-Solver++(2M),
-N steps), ``sde:N`` (its stochastic variant), ``ddim:N`` (η = 0), ``ddim1:N`` (η = 1).
+N steps), ``sde:N`` (its stochastic variant), ``ddim:N`` (η = 0), ``ddim1:N`` (η = 1), ``euler:N`` and ``heun:N``
+(the straight path's ODE; Heun: 2N − 1 evaluations).
 
     python benchmarks/sampler_steps.py runs/quick/button_pressing/ccdp/seed0 [RUN …] \\
         [--samplers dpm:1,dpm:2,dpm:4,dpm:8,dpm:16,ddpm] [--split val] [--episodes 100] [--json OUT.json]
@@ -25,6 +26,8 @@ SPECS = {
     "sde": lambda n: f"{{type: dpm_solver, steps: {n}, order: {min(2, n)}, sde: true}}",
     "ddim": lambda n: f"{{type: ddim, steps: {n}}}",
     "ddim1": lambda n: f"{{type: ddim, steps: {n}, eta: 1.0}}",
+    "euler": lambda n: f"{{type: euler, steps: {n}}}",
+    "heun": lambda n: f"{{type: heun, steps: {n}}}",
 }
 
 
@@ -33,7 +36,8 @@ def sampler_override(name: str) -> list[str]:
     then ``sampler={type: dpm_solver, steps: 8, order: 2}``."""
     kind, _, steps = name.partition(":")
     if kind not in SPECS or (kind != "ddpm" and not steps.isdigit()):
-        raise SystemExit(f"error: --samplers: unknown sampler {name!r} (ddpm, dpm:N, sde:N, ddim:N, ddim1:N)")
+        raise SystemExit(f"error: --samplers: unknown sampler {name!r} (ddpm, dpm:N, sde:N, ddim:N, ddim1:N, euler:N, "
+                         "heun:N)")
     return ["sampler=null", f"sampler={SPECS[kind](int(steps) if steps else 0)}"]
 
 

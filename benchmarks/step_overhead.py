@@ -21,6 +21,10 @@ turn), best of ``--repeats``, with ``torch.set_num_threads(--threads)``:
 Prints ms per chunk and the ratios ccdp / peer (the target: ≤ 1.5 at batch 1 with the
 same steps and network size).
 
+``--ccdp-steps 4 8 16`` (the default) also times ``CCDP dpm:K``: the reach2d CCDP graph, prior + state − prior +
+Σ_failures (recovery − prior), three [128]×3 MLP experts with ``--failures`` (4) recorded failures, sampled
+with K DPM-Solver++(2M) steps, and prints its ratio to the peer's 100-step chunk (the goal: ≤ 0.2 at batch 1).
+
 ``--baseline FILE`` also times ``ccdp (baseline)``: the same DP sampled by the ``DDPMSampler`` of
 another ``samplers.py`` (e.g. ``git show HEAD~1:ccdp/diffusion/samplers.py > /tmp/old.py``), in the
 same interleaved run, for before/after numbers. ``--breakdown`` adds, per batch, where one chunk's
@@ -53,12 +57,28 @@ warnings.filterwarnings("ignore")
 
 from ccdp import keys  # noqa: E402
 from ccdp.composers import compose  # noqa: E402
-from ccdp.diffusion import DDPMSampler, NoiseSchedule  # noqa: E402
+from ccdp.diffusion import DDPMSampler, DPMSolverSampler, NoiseSchedule  # noqa: E402
 from ccdp.experts import build_expert  # noqa: E402
 
 ACTION_SHAPE = (1, 2)
 OBS_DIM = 2
 HIDDEN = [128, 128, 128]
+
+
+def ccdp_ccdp(failures: int, batch: int):
+    """The reach2d CCDP graph (prior + state − prior + Σ_failures (recovery − prior)), four [128]×3 MLP experts as
+    in recipes/reach2d/ccdp_paper.yaml, and a TensorDict holding ``failures`` recorded failed chunks per row."""
+    shapes = {"observation": (OBS_DIM,), "failure": (ACTION_SHAPE[0] * ACTION_SHAPE[1],)}
+    experts = {name: build_expert({"type": "mlp", "conditions": conditions, "hidden": HIDDEN}, action_shape=ACTION_SHAPE,
+                                  condition_shapes=shapes, name=name)
+               for name, conditions in [("prior", []), ("state", ["observation"]), ("recovery", ["failure"])]}
+    graph = {"base": "prior", "terms": [{"expert": "state", "weight": 1.0},
+                                        {"expert": "recovery", "foreach": "failures", "weight": 1.0}]}
+    obs = torch.rand(batch, OBS_DIM) * 2 - 1
+    td = TensorDict({keys.OBSERVATION: obs,
+                     keys.FAILURES: {"features": torch.randn(batch, failures, shapes["failure"][0]),
+                                     "mask": torch.ones(batch, failures, dtype=torch.bool)}}, batch_size=[batch])
+    return compose(graph, experts), td
 
 
 def ccdp_dp():
@@ -96,7 +116,7 @@ def load_baseline(path: str):
     return module
 
 
-def contenders(batch: int, steps: int, baseline=None) -> dict:
+def contenders(batch: int, steps: int, baseline=None, ccdp_steps=(), failures: int = 4) -> dict:
     from torchrl.modules import DiffusionActor
 
     torch.manual_seed(0)
@@ -124,6 +144,10 @@ def contenders(batch: int, steps: int, baseline=None) -> dict:
         "peer, ccdp net": lambda: peer_same(peer_td.clone(False)),
         "floor": floor,
     }
+    for k in ccdp_steps:  # CCDP with few DPM-Solver++(2M) steps, on the same schedule
+        composed, ccdp_td = ccdp_ccdp(failures, batch)
+        solver = DPMSolverSampler(NoiseSchedule.cosine(steps), steps=k, order=min(2, k))
+        runs[f"CCDP dpm:{k}"] = lambda s=solver, e=composed, d=ccdp_td: s.sample(e, d, ACTION_SHAPE, generator)
     if baseline is not None:
         old = baseline.DDPMSampler(NoiseSchedule.cosine(steps))
         runs["ccdp (baseline)"] = lambda: old.sample(eps, td, ACTION_SHAPE, generator)
@@ -198,6 +222,10 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=100)
     parser.add_argument("--baseline", help="another samplers.py to time as 'ccdp (baseline)'")
     parser.add_argument("--breakdown", action="store_true", help="also time the parts of a ccdp chunk")
+    parser.add_argument("--ccdp-steps", type=int, nargs="*", default=[4, 8, 16],
+                        help="also time a CCDP chunk (prior, state, recovery over --failures) with this many "
+                             "DPM-Solver++(2M) steps, against the peer's 100 (goal: <= 0.2x)")
+    parser.add_argument("--failures", type=int, default=4, help="recorded failures in the CCDP chunks")
     args = parser.parse_args()
     global clock
     clock = CLOCKS[args.clock]
@@ -207,7 +235,7 @@ def main() -> None:
           f"ms per chunk ({args.clock} clock)")
     names = None
     for batch in args.batches:
-        runs = contenders(batch, args.steps, baseline)
+        runs = contenders(batch, args.steps, baseline, args.ccdp_steps, args.failures)
         parts = breakdown(batch, args.steps) if args.breakdown else {}
         best = best_of({**runs, **{f"part: {n}": fn for n, fn in parts.items()}}, args.repeats)
         ms = {n: 1e3 * s for n, s in best.items()}
@@ -220,6 +248,9 @@ def main() -> None:
               + f" {ms['ccdp'] / ms['peer']:>10.2f} {ms['ccdp'] / ms['peer, ccdp net']:>20.2f}"
               f" {ms['ccdp'] / ms['floor']:>10.2f}"
               + (f" {ms['ccdp (baseline)'] / ms['peer']:>14.2f}" if baseline else ""))
+        if args.ccdp_steps:
+            print("      CCDP, N = " + str(args.failures) + " failures, / peer: " + ", ".join(
+                f"dpm:{k} {ms[f'CCDP dpm:{k}'] / ms['peer']:.2f}x" for k in args.ccdp_steps) + "  (goal <= 0.20x)")
         if parts:
             print("      parts (ms per chunk, each layer including the ones below it): "
                   + ", ".join(f"{n} {ms['part: ' + n]:.2f}" for n in parts))

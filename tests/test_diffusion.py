@@ -323,7 +323,7 @@ def test_build_sampler_errors_name_the_key(spec, key):
 
 
 def test_build_errors_messages():
-    with pytest.raises(RecipeError, match=r"unknown sampler type 'x' \(known: ddpm, ddim, dpm_solver\)"):
+    with pytest.raises(RecipeError, match=r"unknown sampler type 'x' \(known: ddpm, ddim, dpm_solver, euler, heun\)"):
         build_sampler({"type": "x"}, NoiseSchedule.cosine(5))
     for spec, key in [({"schedule": "sigmoid"}, "diffusion.schedule"), ({"steps": 0}, "diffusion.steps"),
                       ({"schedule": "linear", "beta_end": 1.5}, "diffusion.beta_end"),

@@ -1,4 +1,5 @@
-"""Generic diffusion machinery: noise schedules, DDPM / DDIM samplers and their correctors (SMC, Langevin).
+"""Generic diffusion machinery: noise schedules, the ε / velocity / score map, the samplers (DDPM, DDIM,
+DPM-Solver++(2M), Euler and Heun on the straight path) and their correctors (SMC, Langevin).
 
 Knows nothing of experts; imports nothing of ccdp above ``keys`` and ``errors``.
 ``build_schedule`` and ``build_sampler`` turn a recipe's ``diffusion`` and
@@ -14,11 +15,12 @@ from typing import Any
 
 from ccdp.diffusion.correctors import Corrector, LangevinCorrector, SMCCorrector
 from ccdp.diffusion.dpm_solver import DPMSolverSampler
+from ccdp.diffusion.flow import EulerSampler, HeunSampler
 from ccdp.diffusion.samplers import DDIMSampler, DDPMSampler, Sampler, StepOutput, draw_normal
 from ccdp.diffusion.schedule import NoiseSchedule
 from ccdp.errors import RecipeError
 
-__all__ = ["NoiseSchedule", "Sampler", "StepOutput", "DDPMSampler", "DDIMSampler", "DPMSolverSampler", "draw_normal", "Corrector",
+__all__ = ["NoiseSchedule", "Sampler", "StepOutput", "DDPMSampler", "DDIMSampler", "DPMSolverSampler", "EulerSampler", "HeunSampler", "draw_normal", "Corrector",
            "SMCCorrector", "LangevinCorrector", "build_schedule", "build_sampler", "without_corrector", "build_corrector"]
 
 # name -> (constructor, {option: default}) ; options are passed on by keyword.
@@ -30,6 +32,8 @@ SAMPLERS = {
     "ddpm": (DDPMSampler, {"variance": "beta_tilde", "clip_x0": 1.0}),
     "ddim": (DDIMSampler, {"steps": 10, "eta": 0.0, "clip_x0": 1.0}),
     "dpm_solver": (DPMSolverSampler, {"steps": 10, "order": 2, "sde": False, "clip_x0": 1.0}),
+    "euler": (EulerSampler, {"steps": 10, "clip_x0": 1.0}),
+    "heun": (HeunSampler, {"steps": 10, "clip_x0": 1.0}),
 }
 CORRECTORS = {
     "smc": (SMCCorrector, {"particles": 8, "ess_threshold": 0.5}),
@@ -110,7 +114,8 @@ def build_corrector(spec: Mapping | None, section: str = "sampler.corrector") ->
 def build_sampler(spec: Mapping, schedule: NoiseSchedule) -> Sampler:
     """``{type: ddpm, variance: beta_tilde | beta}``, ``{type: ddim, steps: 10, eta: 0.0}`` or
     ``{type: dpm_solver, steps: 10, order: 2, sde: false}`` (DPM-Solver++(2M); steps at least its order; sde:
-    its stochastic variant) -> Sampler.
+    its stochastic variant), ``{type: euler | heun, steps: 10}`` (the straight path's ODE,
+    :mod:`ccdp.diffusion.flow`; Heun: 2·steps − 1 evaluations, steps >= 2) -> Sampler.
 
     ``type`` defaults to ddpm; all take ``clip_x0`` (default 1.0; null or false disables)
     and ``corrector`` (see :func:`build_corrector`; SMC needs a stochastic step, so DDIM
@@ -132,10 +137,15 @@ def build_sampler(spec: Mapping, schedule: NoiseSchedule) -> Sampler:
         if options["steps"] < options["order"]:
             raise RecipeError(f"{options['steps']} steps are fewer than the solver's order ({options['order']}): "
                               f"a second-order step needs the step before it", key="sampler.steps")
+    if constructor in (EulerSampler, HeunSampler) and options["steps"] < constructor.order:
+        raise RecipeError(f"{options['steps']} step is fewer than Heun's order ({constructor.order}): its "
+                          "corrector needs a second timestep; use steps >= 2, or euler", key="sampler.steps")
     corrector = build_corrector(spec.get("corrector"))
-    deterministic = options.get("eta", 1.0) == 0 or options.get("sde", True) is False
+    deterministic = (options.get("eta", 1.0) == 0 or options.get("sde", True) is False
+                     or constructor in (EulerSampler, HeunSampler))
     if corrector is not None and corrector.needs_stochastic_step() and deterministic:
-        what = "DPM-Solver++ without sde is" if constructor is DPMSolverSampler else "DDIM with eta = 0 is"
+        what = ("DPM-Solver++ without sde is" if constructor is DPMSolverSampler else "DDIM with eta = 0 is"
+                if constructor is DDIMSampler else f"{spec['type']} (an ODE solver) is")
         raise RecipeError(f"{spec['corrector']['type']} needs a stochastic step: {what} deterministic, so "
                           "resampled particles would stay copies; use sde: true, ddim with eta > 0, or ddpm",
                           key="sampler.corrector")

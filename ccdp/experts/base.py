@@ -1,7 +1,8 @@
 """Experts: conditional denoisers ε_θ(a^k, k, c) as TensorDict modules, and their registry.
 
 An :class:`Expert` wraps any ``nn.Module`` whose
-``forward(noisy_action [B, L, D], t [B] long, *conditions)`` returns ε ``[B, L, D]``.
+``forward(noisy_action [B, L, D], t [B] long, *conditions)`` returns ε ``[B, L, D]`` (a velocity
+expert's net is wrapped so that it does too: :mod:`ccdp.experts.velocity`).
 The conditions arrive in the declared order, each flattened to ``[B, d_c]`` and
 normalized to [-1, 1] by the expert's own :class:`Normalizer`.
 
@@ -191,6 +192,22 @@ class Expert(_ExpertLike):
                 condition is null (training-time condition dropout).
         """
         return self.core.predict(noisy_action, t, conditions, null_mask, expert_name=self.name)
+
+    @property
+    def parameterization(self) -> str:
+        """What the net learns: ``eps``, ``energy`` or ``velocity`` (:meth:`predict` is ε for all three)."""
+        return self.core.parameterization
+
+    def predict_velocity(
+        self,
+        x_s: torch.Tensor,
+        s: torch.Tensor,
+        conditions: Mapping[str, torch.Tensor | None] | None = None,
+        null_mask: Mapping[str, torch.Tensor | None] | None = None,
+    ) -> torch.Tensor:
+        """A velocity expert's v = ε − x0 at the straight path's x_s = (1 − s) x0 + s ε, s ∈ [0, 1] ``[*batch]``
+        (:mod:`ccdp.experts.velocity`); conditions as in :meth:`predict`."""
+        return self.core.velocity(x_s, s, conditions, null_mask, expert_name=self.name)
 
     def __repr__(self) -> str:
         return f"Expert(name={self.name!r}, conditions={list(self.conditions)}, nullable={self.nullable})"

@@ -161,14 +161,17 @@ class ExpertCore(nn.Module):
         copied.__dict__.update({k: copy.deepcopy(v, memo) for k, v in self.__dict__.items()})
         return copied
 
-    def predict(
-        self,
-        noisy_action: torch.Tensor,
-        t: torch.Tensor,
-        conditions: Mapping[str, torch.Tensor | None] | None = None,
-        null_mask: Mapping[str, torch.Tensor | None] | None = None,
-        expert_name: str | None = None,
-    ) -> torch.Tensor:
+    @property
+    def parameterization(self) -> str:
+        """``velocity`` (a :class:`~ccdp.experts.velocity.VelocityNet`), ``energy`` or ``eps``: what the net
+        learns; :meth:`predict` returns ε for all three."""
+        from ccdp.experts.energy import is_energy
+        from ccdp.experts.velocity import is_velocity
+
+        return "velocity" if is_velocity(self.net) else "energy" if is_energy(self.net) else "eps"
+
+    def _inputs(self, noisy_action, t, conditions, null_mask, expert_name):
+        """(the action as [B, L, D], t as [B], the net's condition inputs)."""
         conditions = conditions or {}
         null_mask = null_mask or {}
         batch_shape = noisy_action.shape[:-2]
@@ -189,6 +192,17 @@ class ExpertCore(nn.Module):
             self.net_condition(c, conditions.get(c), null_mask.get(c), batch, action, expert_name)
             for c in self.conditions
         ]
+        return action, t, inputs
+
+    def predict(
+        self,
+        noisy_action: torch.Tensor,
+        t: torch.Tensor,
+        conditions: Mapping[str, torch.Tensor | None] | None = None,
+        null_mask: Mapping[str, torch.Tensor | None] | None = None,
+        expert_name: str | None = None,
+    ) -> torch.Tensor:
+        action, t, inputs = self._inputs(noisy_action, t, conditions, null_mask, expert_name)
         eps = self.net(action, t, *inputs)
         if eps.shape != action.shape:
             raise ValueError(
@@ -198,6 +212,22 @@ class ExpertCore(nn.Module):
         base = self.residual_base
         if base is not None:
             with torch.no_grad():  # the base is frozen
-                base_eps = base.predict(action, t, {c: conditions.get(c) for c in base.conditions})
+                base_eps = base.predict(action, t, {c: (conditions or {}).get(c) for c in base.conditions})
             eps = eps + base_eps
         return eps if action is noisy_action else eps.reshape(noisy_action.shape)
+
+    def velocity(
+        self,
+        x_s: torch.Tensor,
+        s: torch.Tensor,
+        conditions: Mapping[str, torch.Tensor | None] | None = None,
+        null_mask: Mapping[str, torch.Tensor | None] | None = None,
+        expert_name: str | None = None,
+    ) -> torch.Tensor:
+        """A velocity expert's v at the straight path's x_s and time s ∈ [0, 1] [B] (what its training fits)."""
+        if self.parameterization != "velocity":
+            raise TypeError(f"expert {expert_name or '<unnamed>'!r} is an {self.parameterization} expert, "
+                            "not a velocity one")
+        action, s, inputs = self._inputs(x_s, s, conditions, null_mask, expert_name)
+        v = self.net.velocity(action, s, *inputs)
+        return v if action is x_s else v.reshape(x_s.shape)

@@ -62,7 +62,8 @@ class TimeEmbedding(nn.Module):
             return self.compute(t)
         first, _, last = self.mlp
         depends = (self.freqs, first.weight, first.bias, last.weight, last.bias)
-        key = (rows, int(t.item() if rows == 1 else t[0]))
+        first = t.item() if rows == 1 else t[0].item()  # an int, or a float for a velocity expert's time T·s
+        key = (rows, t.dtype, first)
         row = self.memo.get(key, depends)
         if row is None:
             embedding = self.compute(t)

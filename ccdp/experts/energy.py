@@ -34,9 +34,6 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-PARAMETERIZATIONS = ("eps", "energy")
-
-
 class EnergyNet(nn.Module):
     """ε = ∇_a E with E = ½‖a − f(a, t, c)‖² (− ½‖a‖² if ``residual``); ``f`` is any denoiser net
     ``(a [B, L, D], t [B], *c) -> [B, L, D]``."""
@@ -73,15 +70,6 @@ class EnergyNet(nn.Module):
 
     def forward(self, noisy_action: torch.Tensor, t: torch.Tensor, *conditions: torch.Tensor) -> torch.Tensor:
         return self.energy_and_eps(noisy_action, t, *conditions)[1]
-
-
-def parameterize(net: nn.Module, parameterization: str, residual: bool = False) -> nn.Module:
-    """The net an expert uses for ``parameterization`` (``eps``: ``net`` itself; ``energy``: :class:`EnergyNet`)."""
-    if parameterization == "eps":
-        return net
-    if parameterization == "energy":
-        return EnergyNet(net, residual=residual)
-    raise ValueError(f"parameterization must be one of {PARAMETERIZATIONS}, got {parameterization!r}")
 
 
 def is_energy(net: nn.Module) -> bool:

@@ -3,13 +3,36 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+from torch import nn
 
 from ccdp.errors import RecipeError
 from ccdp.experts.base import Expert, ExpertView
-from ccdp.experts.energy import PARAMETERIZATIONS, parameterize
+from ccdp.experts.energy import EnergyNet
+from ccdp.experts.velocity import VelocityNet
 from ccdp.experts.spec import (_as_dict, check_action_shape, check_spec_keys, spec_choice, spec_condition_dropout,
                                spec_condition_names, spec_conditions)
+
+PARAMETERIZATIONS = ("eps", "energy", "velocity")
+
+
+def parameterize(net: nn.Module, parameterization: str, residual: bool = False,
+                 schedule: "NoiseSchedule | None" = None) -> nn.Module:
+    """The net an expert uses for ``parameterization``: ``eps``: ``net`` itself; ``energy``: ε = ∇_a E
+    (:class:`~ccdp.experts.energy.EnergyNet`); ``velocity``: ε from a velocity
+    (:class:`~ccdp.experts.velocity.VelocityNet`)."""
+    if parameterization == "eps":
+        return net
+    if parameterization == "energy":
+        return EnergyNet(net, residual=residual)
+    if parameterization == "velocity":
+        return VelocityNet(net, schedule)
+    raise ValueError(f"parameterization must be one of {PARAMETERIZATIONS}, got {parameterization!r}")
+
+
+if TYPE_CHECKING:
+    from ccdp.diffusion.schedule import NoiseSchedule
 
 ExpertFactory = Callable[[dict, tuple, dict], Expert]
 _REGISTRY: dict[str, ExpertFactory] = {}
@@ -40,6 +63,7 @@ def build_expert(
     action_shape: Sequence[int],
     condition_shapes: Mapping[str, Any] | None = None,
     name: str | None = None,
+    schedule: "NoiseSchedule | None" = None,
 ) -> Expert:
     """Builds the expert a recipe entry describes, e.g.
     ``{"type": "mlp", "conditions": ["observation"], "hidden": [256, 512, 1024]}``.
@@ -47,7 +71,9 @@ def build_expert(
     Errors are :class:`RecipeError` with the key relative to the entry (``type``,
     ``conditions``, ``hidden``, …). Nullable when ``condition_dropout > 0`` or ``nullable: true``.
     ``parameterization: energy`` (any type) predicts ε as the gradient of a scalar energy
-    (:mod:`ccdp.experts.energy`); the default ``eps`` uses the factory's net as it is.
+    (:mod:`ccdp.experts.energy`); ``velocity`` (any type) learns the straight path's velocity and answers ε
+    through the map of :mod:`ccdp.diffusion.parameterization` at the timesteps of ``schedule`` (the run's;
+    :mod:`ccdp.experts.velocity`); the default ``eps`` uses the factory's net as it is.
     """
     spec = _as_dict(spec)
     action_shape = check_action_shape(action_shape)
@@ -65,7 +91,12 @@ def build_expert(
         raise TypeError(f"the factory of expert type {kind!r} returned {type(expert).__name__}, not an Expert")
     expert.name = name if name is not None else spec.get("name", expert.name)
     expert.condition_dropout = dropout
-    expert.core.net = parameterize(expert.core.net, parameterization, residual="residual" in spec)  # energy: ε = ∇_a E (ccdp/experts/energy.py)
+    if parameterization == "velocity" and "residual" in spec:
+        raise RecipeError("a velocity expert cannot be a residual one: its base's ε and its own velocity are not "
+                          "one field to add (give the residual expert parameterization: eps)",
+                          key="parameterization")
+    expert.core.net = parameterize(expert.core.net, parameterization, residual="residual" in spec,
+                                   schedule=schedule)
     expert.core.complete(condition_shapes, action_shape)
     return expert
 
@@ -75,6 +106,7 @@ def build_experts(
     *,
     action_shape: Sequence[int],
     condition_shapes: Mapping[str, Any] | None = None,
+    schedule: "NoiseSchedule | None" = None,
 ) -> dict[str, Expert | ExpertView]:
     """Builds a recipe's ``experts:`` section; ``{from: NAME, conditions: [...]}`` entries become
     :class:`ExpertView` s of expert NAME. Error keys are relative to the section (``prior.from``)."""
@@ -84,7 +116,8 @@ def build_experts(
         if "from" in spec:
             continue
         try:
-            built[name] = build_expert(spec, action_shape=action_shape, condition_shapes=condition_shapes, name=name)
+            built[name] = build_expert(spec, action_shape=action_shape, condition_shapes=condition_shapes, name=name,
+                                       schedule=schedule)
         except RecipeError as err:
             raise err.located(prefix=name) from None
     for name, spec in specs.items():

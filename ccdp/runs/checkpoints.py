@@ -35,6 +35,7 @@ def load_expert_weights(run: Path, name: str, expert: Expert, plan: Plan, path: 
     state = safe_load(path)
     if state.get("diffusion"):
         check_schedule(state["diffusion"], plan.recipe.diffusion, plan.schedule.betas, str(path))
+    check_parameterization(state.get("spec"), plan.recipe.networks().get(name, {}), name, path)
     try:
         expert.load_state_dict(state["state_dict"])
     except (RuntimeError, KeyError) as err:
@@ -42,3 +43,14 @@ def load_expert_weights(run: Path, name: str, expert: Expert, plan: Plan, path: 
                               f"({str(err).splitlines()[0]})") from None
     expert.eval()
     return state
+
+
+def check_parameterization(stored: dict | None, spec: dict, name: str, path: Path) -> None:
+    """Refuse weights trained for another field (ε, energy, velocity) than the recipe's expert asks for: the
+    same numbers would be read as another quantity."""
+    if not isinstance(stored, dict):
+        return
+    trained, asked = stored.get("parameterization", "eps"), spec.get("parameterization", "eps")
+    if trained != asked:
+        raise CheckpointError(f"{path}: expert '{name}' was trained with parameterization {trained}, the recipe "
+                              f"asks for {asked} (experts.{name}.parameterization); train a run for it")

@@ -26,7 +26,8 @@ def build_networks(recipe: Recipe) -> dict[str, Expert]:
     for name, spec in recipe.networks().items():
         with torch.random.fork_rng(devices=[]):  # every shape the recipe provides, as recipe checking does
             torch.manual_seed(plan.networks[name].seeds.init)
-            experts[name] = build_expert(spec, action_shape=recipe.action_shape, condition_shapes=shapes, name=name)
+            experts[name] = build_expert(spec, action_shape=recipe.action_shape, condition_shapes=shapes, name=name,
+                                         schedule=plan.schedule)
     for name, spec in recipe.experts.items():
         if "from" in spec:
             experts[name] = ExpertView(experts[spec["from"]], conditions=list(spec.get("conditions", [])), name=name)

@@ -1,4 +1,4 @@
-"""Fitting one network: ε-prediction MSE, AdamW, a cosine learning rate after a warm-up, EMA weights, a
+"""Fitting one network: ε-prediction MSE (or flow matching for a velocity expert), AdamW, a cosine learning rate after a warm-up, EMA weights, a
 held-out validation loss, and in-progress checkpoints from which a resumed fit continues exactly."""
 
 from __future__ import annotations
@@ -32,7 +32,8 @@ def fit_expert(expert: Expert, rows: TensorDict, present: dict[str, torch.Tensor
                resume_from: dict | None = None, save_state: Callable[[dict], None] | None = None,
                save_every: int = SAVE_EVERY, phase: str = "demos", validation: StepData | None = None,
                device: torch.device | str | None = None) -> Expert:
-    """Train ``expert`` on ``rows`` (ε-prediction MSE) and load its EMA weights; returns it.
+    """Train ``expert`` on ``rows`` (ε-prediction MSE; a velocity expert: conditional flow matching on the
+    straight path, x_s = (1 − s) a0 + s ε with s ~ U(0, 1) and target ε − a0) and load its EMA weights; returns it.
 
     Null conditions of a nullable expert: a condition that every row carries is dropped with probability
     ``condition_dropout``; a condition that only some rows carry (a shared network's ``failure``, present in
@@ -90,6 +91,7 @@ def fit_expert(expert: Expert, rows: TensorDict, present: dict[str, torch.Tensor
     decay = float(train["ema"])
     dropout = float(getattr(expert, "condition_dropout", 0.0))
     T = schedule.num_steps
+    velocity = expert.parameterization == "velocity"
     order = torch.randperm(M, generator=g)
     cursor, start = 0, 0
     if resume_from is not None:
@@ -123,16 +125,22 @@ def fit_expert(expert: Expert, rows: TensorDict, present: dict[str, torch.Tensor
                 idx = order[cursor:cursor + batch]
                 cursor += batch
             a0 = rows["action"][idx]
-            t = torch.randint(0, T, (batch,), generator=g)
-            noise = torch.randn(a0.shape, generator=g).to(device)
-            a_t = schedule.add_noise(a0, noise, t.to(device))
+            if velocity:  # rectified flow: x_s = (1 − s) a0 + s ε, s ~ U(0, 1), target v = ε − a0
+                t = torch.rand(batch, generator=g)
+                noise = torch.randn(a0.shape, generator=g).to(device)
+                s = t.to(device).reshape(-1, *(1,) * (a0.dim() - 1))
+                a_t, target = (1 - s) * a0 + s * noise, noise - a0
+            else:
+                t = torch.randint(0, T, (batch,), generator=g)
+                noise = torch.randn(a0.shape, generator=g).to(device)
+                a_t, target = schedule.add_noise(a0, noise, t.to(device)), noise
             conds = {c: rows[keys.CONDITION_KEYS[c]][idx] for c in conditions}
             null = None
             if expert.nullable:
                 null = {c: ~present[c][idx] if c in absent else (torch.rand(batch, generator=g) < dropout).to(device)
                         for c in conditions}
             mine = _rows(part, a_t, t.to(device), conds, null)  # this process's share of the batch
-            loss = torch.nn.functional.mse_loss(model(*mine), noise[part])
+            loss = torch.nn.functional.mse_loss(model(*mine), target[part])
             opt.zero_grad(set_to_none=True)
             (loss if share == 1.0 else loss * share).backward()  # DDP averages: the batch mean's gradient
             grad_norm = torch.nn.utils.clip_grad_norm_(params, 1.0)
@@ -178,6 +186,8 @@ class _Denoiser(torch.nn.Module):
         self.expert = expert
 
     def forward(self, a_t, t, conditions, null_mask):
+        if self.expert.parameterization == "velocity":  # t: the straight path's s
+            return self.expert.predict_velocity(a_t, t, conditions, null_mask=null_mask)
         return self.expert.predict(a_t, t, conditions, null_mask=null_mask)
 
 
@@ -201,6 +211,7 @@ def _to_cpu(state):
 class ValidationLoss:
     """ε-MSE on held-out rows, overall and per noise-level bucket, under fixed draws (common random numbers:
     every evaluation of a fitting sees the same noise and timesteps, so its curve moves with the weights only).
+    A velocity expert answers ε through the map at the same timesteps, so ε and velocity twins compare here.
 
     Each of the first ``max_rows`` rows is noised once in each of ``NOISE_BUCKETS`` equal ranges of t."""
 

@@ -6,7 +6,7 @@ Every ``LOG_EVERY`` optimizer steps (and at the last) a fitting writes one row:
 ``expert``, ``phase``     the network and its training phase (``demos`` | ``recovery``): a shared
                           network's two phases are two series, their steps each start at 0
 ``step``                  the optimizer step within the phase
-``loss``                  ε-MSE of that step's training batch (the live weights)
+``loss``                  ε-MSE of that step's training batch (the live weights; a velocity expert's: its v-MSE)
 ``lr``, ``grad_norm``     learning rate; gradient norm before clipping at 1
 ``val_loss``              ε-MSE of the EMA weights (the ones saved) on the held-out demonstrations,
                           every ``VAL_EVERY`` steps and at the last; empty where there are none

@@ -3,4 +3,4 @@ task: reach2d
 experts:
   policy: {type: mlp, conditions: [observation]}
 graph: policy
-sampler: {type: euler}
+sampler: {type: lms}
