@@ -10,6 +10,11 @@ N steps), ``sde:N`` (its stochastic variant), ``ddim:N`` (η = 0), ``ddim1:N`` (
 
     python benchmarks/sampler_steps.py runs/quick/button_pressing/ccdp/seed0 [RUN …] \\
         [--samplers dpm:1,dpm:2,dpm:4,dpm:8,dpm:16,ddpm] [--split val] [--episodes 100] [--json OUT.json]
+
+Runs ``…/METHOD/seedK`` of several training seeds are also summarized per method and sampler: the success's mean
+± standard deviation over the seeds, the Wilson 95 % interval of all their episodes pooled, and the mean ε̂
+evaluations per attempt and wall seconds. ``--summarize OUT.json …`` prints that summary from earlier ``--json``
+files without evaluating anything.
 """
 
 from __future__ import annotations
@@ -43,13 +48,20 @@ def sampler_override(name: str) -> list[str]:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("runs", nargs="+", metavar="RUN", help="trained run folders")
+    parser.add_argument("runs", nargs="*", metavar="RUN", help="trained run folders")
     parser.add_argument("--samplers", default="dpm:1,dpm:2,dpm:4,dpm:8,dpm:16,ddpm")
     parser.add_argument("--split", default="val", choices=["val", "test"])
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0, help="scenario seed")
     parser.add_argument("--json", help="also write every row here")
+    parser.add_argument("--summarize", nargs="+", metavar="JSON", help="only summarize these --json files")
     args = parser.parse_args(argv)
+    if not args.runs and not args.summarize:
+        parser.error("give RUN folders to evaluate, or --summarize JSON files")
+    if args.summarize:
+        rows = [row for path in args.summarize for row in json.load(open(path))]
+        summarize(rows)
+        return 0
     from ccdp.evaluate.rollout import evaluate
     from ccdp.evaluate.settings import with_sampling_overrides
     from ccdp.runs.loading import load_run
@@ -78,7 +90,34 @@ def main(argv=None) -> int:
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=1)
+    summarize(rows)
     return 0
+
+
+def summarize(rows: list[dict]) -> None:
+    """Per (run's method folder, sampler) over its seed folders: mean ± std, pooled Wilson interval, cost."""
+    from pathlib import Path
+    import statistics
+
+    from ccdp.evaluate.metrics import wilson_interval
+
+    groups: dict[tuple, list[dict]] = {}
+    for row in rows:
+        path = Path(row["run"])
+        method = path.parent if path.name.startswith("seed") else path
+        groups.setdefault((str(method), row["sampler"], row["split"]), []).append(row)
+    if all(len(g) < 2 for g in groups.values()):
+        return
+    print(f"\n{'method (seeds pooled)':<44}{'sampler':<10}{'split':<6}{'seeds':>6}{'success':>14}{'95 % CI':>14}"
+          f"{'ε̂/att':>8}{'wall s':>8}")
+    for (method, sampler, split), group in groups.items():
+        rates = [100 * r["success"] for r in group]
+        spread = statistics.stdev(rates) if len(rates) > 1 else 0.0
+        lo, hi = wilson_interval(sum(sum(map(bool, r["successes"])) for r in group), sum(r["episodes"] for r in group))
+        print(f"{method[-43:]:<44}{sampler:<10}{split:<6}{len(group):>6}"
+              f"{f'{statistics.mean(rates):.0f} ± {spread:.0f}':>14}{f'[{100 * lo:.0f}, {100 * hi:.0f}]':>14}"
+              f"{statistics.mean(r['evaluations_per_attempt'] for r in group):>8.0f}"
+              f"{statistics.mean(r['wall_s'] for r in group):>8.1f}")
 
 
 if __name__ == "__main__":

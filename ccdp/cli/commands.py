@@ -50,6 +50,8 @@ def cli_recipe_check(args: argparse.Namespace) -> int:
     for expert, spec in recipe.experts.items():
         conditions = ", ".join(f"{c}[{shapes[c][0]}]" for c in spec["conditions"])
         kind = f"view of {spec['from']}" if recipe.is_view(expert) else spec["type"]
+        if spec.get("parameterization", "eps") != "eps":
+            kind += f" ({spec['parameterization']})"
         print(f"  {expert:<{width}}  {kind}  conditions=[{conditions}]")
     print(f"graph    {recipe.formula()}")
     spec = recipe.candidates
