@@ -51,6 +51,22 @@ def spelled_out(tmp_path: Path, name: str, cfg: dict) -> Path:
     return write(tmp_path / "spelled_out", name, yaml.safe_dump(cfg, sort_keys=False))
 
 
+def test_a_sampler_of_another_type_replaces_the_base_sampler(tmp_path):
+    """DDPM takes none of DDIM's options: ``sampler: {type: ddpm}`` over ``{type: ddim, steps: 5}`` is plain DDPM
+    (the shipped ``*_ddpm.yaml``), in the recipe and in its ``quick`` section; the same type still merges."""
+    write(tmp_path, "_base.yaml", BASE + "  sampler: {type: ddim, steps: 3}\n")
+    delta = write(tmp_path, "ddpm.yaml", "extends: _base.yaml\nsampler: {type: ddpm}\n"
+                                         "quick: {sampler: {type: dpm_solver, steps: 4}}\n")
+    assert load_recipe(delta).sampler["type"] == "ddpm"
+    assert set(load_recipe(delta).sampler) <= {"type", "clip_x0", "variance"}
+    quick = load_recipe(delta, quick=True).sampler
+    assert quick["type"] == "dpm_solver" and quick["steps"] == 4
+    over_recipe = write(tmp_path, "q.yaml", "extends: _base.yaml\nquick: {sampler: {type: ddpm}}\n")
+    assert set(load_recipe(over_recipe, quick=True).sampler) <= {"type", "clip_x0", "variance"}
+    same = write(tmp_path, "same.yaml", "extends: _base.yaml\nsampler: {type: ddim, eta: 1.0}\n")
+    assert load_recipe(same).sampler["steps"] == 5 and load_recipe(same).sampler["eta"] == 1.0
+
+
 def test_delta_merges_over_its_base_and_wins(tmp_path):
     write(tmp_path, "_base.yaml", BASE)
     delta = write(tmp_path, "delta.yaml", "extends: _base.yaml\nmethod: mine\n"

@@ -17,7 +17,8 @@ experts:
     offset_from: failure   # the net also sees a^k − z: the hole is a radial function of it
     train: {lr: 3.0e-3, steps: 20000}   # a hole this small needs long training
     data: {source: recovery, feature: action, delta_z: 0.16, delta_x: 0.05,
-           states: 1000, actions_per_state: 20, w_s: 0.8, state_noise: 0.01}
+           states: 1000, actions_per_state: 20, w_s: 0.8, state_noise: 0.01,
+           sampler: {type: ddpm}}
 graph:
   base: prior
   terms:

@@ -15,7 +15,8 @@ experts:
     zero_init: true
     train: {lr: 3.0e-3, steps: 4000}   # at both sizes
     data: {source: recovery, feature: action, delta_z: 0.16, delta_x: 0.05,
-           states: 500, actions_per_state: 40, w_s: 0.8, state_noise: 0.01, set_size: 24, sets_per_state: 8}
+           states: 500, actions_per_state: 40, w_s: 0.8, state_noise: 0.01, set_size: 24, sets_per_state: 8,
+           sampler: {type: ddpm}}
 graph:
   base: prior
   terms:

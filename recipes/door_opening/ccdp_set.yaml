@@ -16,7 +16,8 @@ experts:
     zero_init: true
     train: {steps: 4000}
     data: {source: recovery, feature: action, delta_z: 0.3, delta_x: 0.05,
-           states: 100, actions_per_state: 50, w_s: 0.8, state_noise: 0.01, set_size: 4, sets_per_state: 8}
+           states: 100, actions_per_state: 50, w_s: 0.8, state_noise: 0.01, set_size: 4, sets_per_state: 8,
+           sampler: {type: ddpm}}
 graph:
   base: prior
   terms:

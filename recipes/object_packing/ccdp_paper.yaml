@@ -18,7 +18,8 @@ experts:
     zero_init: true
     train: {steps: 3000}
     data: {source: recovery, feature: final_state, delta_z: 0.3, delta_x: 0.05,
-           states: 100, actions_per_state: 50, w_s: 0.8, state_noise: 0.01}
+           states: 100, actions_per_state: 50, w_s: 0.8, state_noise: 0.01,
+           sampler: {type: ddpm}}
 graph:
   base: prior
   terms:

@@ -1,0 +1,5 @@
+# dp_star.yaml with the paper's sampler, 100-step DDPM, instead of the shipped DPM-Solver++(2M) at 16 steps (chosen on
+# the val split: docs/results/history.md, 2026-12-24 third session).
+extends: dp_star.yaml
+method: dp_star_ddpm
+sampler: {type: ddpm}   # another type: replaces the base's sampler
