@@ -293,3 +293,28 @@ def test_recovery_synthesis_and_candidate_ranking_run_on_velocity_experts(tmp_pa
     assert json.loads((out / "results.json").read_text())["episodes"] == 5
     recovery = json.loads(next((out / "recovery").glob("*.json")).read_text())
     assert recovery, "no recovery data statistics"
+
+
+@pytest.mark.parametrize("spec, shapes", [
+    ({"type": "mlp", "conditions": ["observation"], "hidden": [16, 16]}, {"observation": (3,)}),
+    ({"type": "unet", "conditions": ["observation"], "down_dims": [8, 16], "n_groups": 4}, {"observation": (3,)}),
+    ({"type": "set_mlp", "conditions": ["failure_set"], "hidden": [16, 16]},
+     {"failure_set": (3 * 8,), "failure_set_mask": (3,)}),
+])
+def test_every_expert_type_takes_the_velocity_parameterization(spec, shapes):
+    """MLP, UNet and the set-conditioned expert: ε at the schedule's timesteps, v on the path, gradients reach
+    the weights through the flow-matching loss."""
+    expert = build_expert({**spec, "parameterization": "velocity"}, action_shape=(4, 2), condition_shapes=shapes,
+                          schedule=SCHEDULE)
+    assert isinstance(expert.net, VelocityNet) and expert.parameterization == "velocity"
+    g = torch.Generator().manual_seed(0)
+    conditions = {c: torch.randn(5, *s, generator=g) for c, s in shapes.items()}
+    if "failure_set_mask" in conditions:
+        conditions["failure_set_mask"] = torch.ones(5, 3, dtype=torch.bool)
+    a = torch.randn(5, 4, 2, generator=g)
+    with torch.no_grad():
+        eps = expert.predict(a, torch.tensor([0, 10, 50, 90, 99]), conditions)
+    assert eps.shape == a.shape and torch.isfinite(eps).all()
+    v = expert.predict_velocity(a, torch.rand(5, generator=g), conditions)
+    v.square().mean().backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in expert.parameters())
