@@ -239,7 +239,7 @@ def test_a_velocity_expert_learns_the_path_of_a_two_mode_dataset_as_well_as_its_
     assert spearman > 0.7, float(spearman)
 
 
-def test_velocity_recipe_trains_saves_loads_and_evaluates_mixed_with_epsilon_experts(tmp_path):
+def test_velocity_recipe_trains_saves_loads_and_evaluates_mixed_with_epsilon_experts(tmp_path, capsys):
     """The documented usage: ``parameterization: velocity`` on an expert entry of a graph whose other expert is
     an ε one, sampled with Heun, through ``ccdp run``; then the same run evaluated under another parameterization
     is refused, exit 2."""
@@ -264,7 +264,12 @@ def test_velocity_recipe_trains_saves_loads_and_evaluates_mixed_with_epsilon_exp
     saved = yaml.safe_load((out / "recipe.yaml").read_text())
     saved["experts"]["state"].pop("parameterization")
     (out / "recipe.yaml").write_text(yaml.safe_dump(saved))
+    capsys.readouterr()
     assert main(["eval", str(out), "--out", str(tmp_path / "again.json")]) == 2
+    err = capsys.readouterr().err
+    assert "state.pt" in err and "experts.state.parameterization" in err and "velocity" in err, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "again.json").exists()
 
 
 def test_a_velocity_residual_expert_is_refused():
