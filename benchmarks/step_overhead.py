@@ -23,7 +23,9 @@ same steps and network size).
 
 ``--ccdp-steps 4 8 16`` (the default) also times ``CCDP dpm:K``: the reach2d CCDP graph, prior + state − prior +
 Σ_failures (recovery − prior), three [128]×3 MLP experts with ``--failures`` (4) recorded failures, sampled
-with K DPM-Solver++(2M) steps, and prints its ratio to the peer's 100-step chunk (the goal: ≤ 0.2 at batch 1).
+with K DPM-Solver++(2M) steps, and prints its ratio to the peer's 100-step chunk (the goal: ≤ 0.2 at batch 1);
+``CCDP shared dpm:K`` is the same graph over three views of one network (``recipes/reach2d/ccdp_shared.yaml``'s
+layout), evaluated fused.
 
 ``--baseline FILE`` also times ``ccdp (baseline)``: the same DP sampled by the ``DDPMSampler`` of
 another ``samplers.py`` (e.g. ``git show HEAD~1:ccdp/diffusion/samplers.py > /tmp/old.py``), in the
@@ -58,20 +60,28 @@ warnings.filterwarnings("ignore")
 from ccdp import keys  # noqa: E402
 from ccdp.composers import compose  # noqa: E402
 from ccdp.diffusion import DDPMSampler, DPMSolverSampler, NoiseSchedule  # noqa: E402
-from ccdp.experts import build_expert  # noqa: E402
+from ccdp.experts import ExpertView, build_expert  # noqa: E402
 
 ACTION_SHAPE = (1, 2)
 OBS_DIM = 2
 HIDDEN = [128, 128, 128]
 
 
-def ccdp_ccdp(failures: int, batch: int):
-    """The reach2d CCDP graph (prior + state − prior + Σ_failures (recovery − prior)), four [128]×3 MLP experts as
-    in recipes/reach2d/ccdp_paper.yaml, and a TensorDict holding ``failures`` recorded failed chunks per row."""
+def ccdp_ccdp(failures: int, batch: int, shared: bool = False):
+    """The reach2d CCDP graph (prior + state − prior + Σ_failures (recovery − prior)) with three [128]×3 MLP
+    experts as in recipes/reach2d/ccdp_paper.yaml, or (``shared``) three views of ONE nullable network as in
+    recipes/reach2d/ccdp_shared.yaml, evaluated fused (one stacked call per step); and a TensorDict holding
+    ``failures`` recorded failed chunks per row."""
     shapes = {"observation": (OBS_DIM,), "failure": (ACTION_SHAPE[0] * ACTION_SHAPE[1],)}
-    experts = {name: build_expert({"type": "mlp", "conditions": conditions, "hidden": HIDDEN}, action_shape=ACTION_SHAPE,
-                                  condition_shapes=shapes, name=name)
-               for name, conditions in [("prior", []), ("state", ["observation"]), ("recovery", ["failure"])]}
+    views = [("prior", []), ("state", ["observation"]), ("recovery", ["failure"])]
+    if shared:
+        net = build_expert({"type": "mlp", "conditions": ["observation", "failure"], "hidden": HIDDEN,
+                            "condition_dropout": 0.2}, action_shape=ACTION_SHAPE, condition_shapes=shapes, name="net")
+        experts = {name: ExpertView(net, conditions, name=name) for name, conditions in views}
+    else:
+        experts = {name: build_expert({"type": "mlp", "conditions": conditions, "hidden": HIDDEN},
+                                      action_shape=ACTION_SHAPE, condition_shapes=shapes, name=name)
+                   for name, conditions in views}
     graph = {"base": "prior", "terms": [{"expert": "state", "weight": 1.0},
                                         {"expert": "recovery", "foreach": "failures", "weight": 1.0}]}
     obs = torch.rand(batch, OBS_DIM) * 2 - 1
@@ -145,9 +155,11 @@ def contenders(batch: int, steps: int, baseline=None, ccdp_steps=(), failures: i
         "floor": floor,
     }
     for k in ccdp_steps:  # CCDP with few DPM-Solver++(2M) steps, on the same schedule
-        composed, ccdp_td = ccdp_ccdp(failures, batch)
         solver = DPMSolverSampler(NoiseSchedule.cosine(steps), steps=k, order=min(2, k))
-        runs[f"CCDP dpm:{k}"] = lambda s=solver, e=composed, d=ccdp_td: s.sample(e, d, ACTION_SHAPE, generator)
+        for build, shared in (("", False), (" shared", True)):
+            composed, ccdp_td = ccdp_ccdp(failures, batch, shared)
+            runs[f"CCDP{build} dpm:{k}"] = lambda s=solver, e=composed, d=ccdp_td: s.sample(e, d, ACTION_SHAPE,
+                                                                                           generator)
     if baseline is not None:
         old = baseline.DDPMSampler(NoiseSchedule.cosine(steps))
         runs["ccdp (baseline)"] = lambda: old.sample(eps, td, ACTION_SHAPE, generator)
@@ -249,8 +261,10 @@ def main() -> None:
               f" {ms['ccdp'] / ms['floor']:>10.2f}"
               + (f" {ms['ccdp (baseline)'] / ms['peer']:>14.2f}" if baseline else ""))
         if args.ccdp_steps:
-            print("      CCDP, N = " + str(args.failures) + " failures, / peer: " + ", ".join(
-                f"dpm:{k} {ms[f'CCDP dpm:{k}'] / ms['peer']:.2f}x" for k in args.ccdp_steps) + "  (goal <= 0.20x)")
+            for build in ("", " shared"):
+                print(f"      CCDP{build}, N = {args.failures} failures, / peer: " + ", ".join(
+                    f"dpm:{k} {ms[f'CCDP{build} dpm:{k}'] / ms['peer']:.2f}x" for k in args.ccdp_steps)
+                    + "  (goal <= 0.20x)")
         if parts:
             print("      parts (ms per chunk, each layer including the ones below it): "
                   + ", ".join(f"{n} {ms['part: ' + n]:.2f}" for n in parts))
