@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import time
+from pathlib import Path
 
 import torch
 
@@ -96,9 +98,6 @@ def main(argv=None) -> int:
 
 def summarize(rows: list[dict]) -> None:
     """Per (run's method folder, sampler) over its seed folders: mean ± std, pooled Wilson interval, cost."""
-    from pathlib import Path
-    import statistics
-
     from ccdp.evaluate.metrics import wilson_interval
 
     groups: dict[tuple, list[dict]] = {}

@@ -178,7 +178,8 @@ def test_flow_sampler_recipes_and_their_refusals():
     with pytest.raises(RecipeError, match="stochastic step") as err:
         build_sampler({"type": "euler", "steps": 4, "corrector": {"type": "smc"}}, SCHEDULE)
     assert err.value.key == "sampler.corrector"
-    build_sampler({"type": "heun", "steps": 4, "corrector": {"type": "langevin"}}, SCHEDULE)
+    langevin = build_sampler({"type": "heun", "steps": 4, "corrector": {"type": "langevin"}}, SCHEDULE)
+    assert isinstance(langevin, HeunSampler) and langevin.corrector is not None
 
 
 def test_a_velocity_expert_learns_the_path_of_a_two_mode_dataset_as_well_as_its_epsilon_twin():
@@ -297,7 +298,9 @@ def test_recovery_synthesis_and_candidate_ranking_run_on_velocity_experts(tmp_pa
     assert main(["run", str(path), "--out", str(out)]) == 0
     assert json.loads((out / "results.json").read_text())["episodes"] == 5
     recovery = json.loads(next((out / "recovery").glob("*.json")).read_text())
-    assert recovery, "no recovery data statistics"
+    source = recovery["sources"][0]
+    assert 0 < source["rows"] <= source["candidate_rows"], source  # actions the velocity experts synthesized, kept
+    assert 0 <= recovery["check"]["hole_ratio"] < float("inf")
 
 
 @pytest.mark.parametrize("spec, shapes", [

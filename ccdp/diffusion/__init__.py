@@ -141,15 +141,15 @@ def build_sampler(spec: Mapping, schedule: NoiseSchedule) -> Sampler:
         raise RecipeError(f"{options['steps']} step is fewer than Heun's order ({constructor.order}): its "
                           "corrector needs a second timestep; use steps >= 2, or euler", key="sampler.steps")
     corrector = build_corrector(spec.get("corrector"))
-    deterministic = (options.get("eta", 1.0) == 0 or options.get("sde", True) is False
-                     or constructor in (EulerSampler, HeunSampler))
-    if corrector is not None and corrector.needs_stochastic_step() and deterministic:
+    sampler = constructor(schedule, **options)
+    if corrector is not None and corrector.needs_stochastic_step() and not sampler.stochastic():
         what = ("DPM-Solver++ without sde is" if constructor is DPMSolverSampler else "DDIM with eta = 0 is"
                 if constructor is DDIMSampler else f"{spec['type']} (an ODE solver) is")
         raise RecipeError(f"{spec['corrector']['type']} needs a stochastic step: {what} deterministic, so "
                           "resampled particles would stay copies; use sde: true, ddim with eta > 0, or ddpm",
                           key="sampler.corrector")
-    return constructor(schedule, **options, corrector=corrector)
+    sampler.set_corrector(corrector)
+    return sampler
 
 
 def without_corrector(spec: Mapping) -> dict:

@@ -18,6 +18,13 @@ def evenly_spaced(schedule: NoiseSchedule, steps: int) -> torch.Tensor:
     last = schedule.num_steps - 1
     return torch.linspace(last, 0, steps, dtype=torch.float64).round().long().to(schedule.betas.device)
 
+
+def timestep_before(grid: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+    """The timestep of the descending ``grid`` visited before (above) each ``t``; −2 where ``t`` is the first."""
+    grid = grid.to(t.device)
+    index = (grid[:, None] == t.reshape(1, -1)).long().argmax(0)
+    return torch.where(index > 0, grid[(index - 1).clamp(min=0)], torch.full_like(index, -2)).reshape(t.shape)
+
 if TYPE_CHECKING:
     from ccdp.diffusion.correctors import Corrector
 

@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING
 
 import torch
 
-from ccdp.diffusion.ddim import evenly_spaced
+from ccdp.diffusion.ddim import evenly_spaced, timestep_before
 from ccdp.diffusion.sampler_base import Sampler
 from ccdp.diffusion.schedule import NoiseSchedule
 
@@ -71,13 +71,6 @@ class DPMSolverSampler(Sampler):
     def coefficients_key(self) -> tuple:
         return (self.order, self.sde)
 
-    def _before(self, t: torch.Tensor) -> torch.Tensor:
-        """The visited timestep before ``t`` (the one above it); −2 where ``t`` is the first."""
-        visited = self.timesteps().to(t.device)
-        index = (visited[:, None] == t.reshape(1, -1)).long().argmax(0)
-        before = torch.where(index > 0, visited[(index - 1).clamp(min=0)], torch.full_like(index, -2))
-        return before.reshape(t.shape)
-
     def _lambda(self, t: torch.Tensor) -> torch.Tensor:
         abar = self.schedule.alpha_bar(t)
         return 0.5 * (abar.log() - (1 - abar).log())
@@ -94,7 +87,7 @@ class DPMSolverSampler(Sampler):
             noise = sigma_prev * (1 - exp_minus_h**2).clamp(min=0).sqrt()
         else:
             coefficient_x_t, coefficient_x0, noise = sigma_prev / sigma, alpha_prev * (1 - exp_minus_h), None
-        before = self._before(t)
+        before = timestep_before(self.timesteps(), t)
         second = (before > -2) & (t_prev.to(before.device) >= 0) & (self.order == 2)
         last_w = torch.zeros_like(abar)
         if bool(second.any()):

@@ -8,7 +8,7 @@ the last step landing on the clean sample (s = 0).
 
 * **Euler**: x_s' = x_s + (s' − s) v. With x_s = (1 − s) x̂0 + s ε this is (1 − s') x̂0 + s' ε, i.e.
   x_t' = α_t' x̂0 + σ_t' ε: Euler on the straight path at matched signal-to-noise ratio *is* DDIM with η = 0
-  (``tests/test_flow_samplers.py`` checks it to float rounding). One ε evaluation per step.
+  (``tests/test_parameterization.py`` checks it to float rounding). One ε evaluation per step.
 * **Heun** (second order; Karras et al. 2022, Algorithm 1): an Euler predictor to s', one more evaluation there,
   and the corrector x_s' = x_s + (s' − s)(v + v') / 2. The last step (to s = 0) is Euler, as in EDM, so
   ``steps`` steps cost 2·steps − 1 evaluations. Its visited timesteps list each interior timestep twice (the
@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 
 import torch
 
-from ccdp.diffusion.ddim import evenly_spaced
+from ccdp.diffusion.ddim import evenly_spaced, timestep_before
 from ccdp.diffusion.parameterization import flow_scale, flow_time
 from ccdp.diffusion.sampler_base import Sampler
 from ccdp.diffusion.schedule import NoiseSchedule
@@ -64,19 +64,13 @@ class FlowSampler(Sampler):
     def coefficients_key(self) -> tuple:
         return (self.order,)
 
-    def _before(self, t: torch.Tensor) -> torch.Tensor:
-        """The grid's timestep before (above) ``t``; −2 where ``t`` is the first."""
-        grid = self.grid().to(t.device)
-        index = (grid[:, None] == t.reshape(1, -1)).long().argmax(0)
-        return torch.where(index > 0, grid[(index - 1).clamp(min=0)], torch.full_like(index, -2)).reshape(t.shape)
-
     def coefficients(self, t, t_prev):
         t, t_prev = torch.as_tensor(t), torch.as_tensor(t_prev)
         corrector = t == t_prev.to(t.device)
         abar, abar_prev = self.schedule.alpha_bar(t), self.schedule.alpha_bar(t_prev)
         s_now, s_next = flow_time(abar), flow_time(abar_prev)
         if bool(corrector.any()):  # the corrector spans the grid step that ends at t
-            s_start = flow_time(self.schedule.alpha_bar(self._before(t).clamp(min=-1)))
+            s_start = flow_time(self.schedule.alpha_bar(timestep_before(self.grid(), t).clamp(min=-1)))
             ds = torch.where(corrector, s_now - s_start, s_next - s_now)
         else:
             ds = s_next - s_now

@@ -25,8 +25,9 @@ Composition is a product of densities, Π_i p_i^{γ_i}, whose score is the weigh
 p_i: linear in the score, so linear in ε (one σ_t for all terms). Velocity is affine in the score with an x term,
 v = a(s) x + b(s) ∇ log p, so a weighted sum of velocities is the velocity of the product only when the weights
 sum to 1; CCDP's recovery weights do not. So every expert is brought to ε before the composer sums the terms
-(:class:`FlowPath` does it inside a velocity expert, ``ccdp.experts.velocity``), and a flow sampler turns the
-composed ε back into a velocity (:func:`velocity_from_eps`). ``tests/test_parameterization.py`` checks the map
+(:class:`FlowPath` does it inside a velocity expert, ``ccdp.experts.velocity``), and a flow sampler forms the
+composed velocity v = ε − x̂0 from the composed ε and its guarded x̂0 (``ccdp.diffusion.flow``; where nothing is
+clipped that is :func:`velocity_from_eps`). ``tests/test_parameterization.py`` checks the map
 against the exact fields of a Gaussian mixture (:mod:`ccdp.diffusion.exact`) in both coordinates.
 """
 

@@ -14,6 +14,9 @@ from ccdp.experts.velocity import VelocityNet
 from ccdp.experts.spec import (_as_dict, check_action_shape, check_spec_keys, spec_choice, spec_condition_dropout,
                                spec_condition_names, spec_conditions)
 
+if TYPE_CHECKING:
+    from ccdp.diffusion.schedule import NoiseSchedule
+
 PARAMETERIZATIONS = ("eps", "energy", "velocity")
 
 
@@ -30,9 +33,6 @@ def parameterize(net: nn.Module, parameterization: str, residual: bool = False,
         return VelocityNet(net, schedule)
     raise ValueError(f"parameterization must be one of {PARAMETERIZATIONS}, got {parameterization!r}")
 
-
-if TYPE_CHECKING:
-    from ccdp.diffusion.schedule import NoiseSchedule
 
 ExpertFactory = Callable[[dict, tuple, dict], Expert]
 _REGISTRY: dict[str, ExpertFactory] = {}

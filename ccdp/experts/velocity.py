@@ -38,9 +38,7 @@ class VelocityNet(nn.Module):
 
     def set_schedule(self, schedule: NoiseSchedule) -> None:
         """The noise schedule whose timesteps callers pass (the run's ``diffusion``)."""
-        device = next((b.device for b in self.inner.buffers()), None) or next(
-            (p.device for p in self.inner.parameters()), schedule.betas.device)
-        self.path = FlowPath(schedule).to(device)
+        self.path = FlowPath(schedule).to(next(self.inner.parameters(), schedule.betas).device)
 
     @property
     def time_scale(self) -> float:

@@ -184,9 +184,10 @@ class _Denoiser(torch.nn.Module):
     def __init__(self, expert: Expert):
         super().__init__()
         self.expert = expert
+        self.velocity = expert.parameterization == "velocity"
 
     def forward(self, a_t, t, conditions, null_mask):
-        if self.expert.parameterization == "velocity":  # t: the straight path's s
+        if self.velocity:  # t: the straight path's s
             return self.expert.predict_velocity(a_t, t, conditions, null_mask=null_mask)
         return self.expert.predict(a_t, t, conditions, null_mask=null_mask)
 
