@@ -29,6 +29,7 @@ from ccdp.config.schema import Recipe
 from ccdp.runs.normalizers import Normalizers, demos_fingerprint, load_normalizers, normalized_feature
 from ccdp.runs.directory import expert_path, partial_path, stage_path
 from ccdp.config.plan import DEMOS, RECOVERY, Plan
+from ccdp.config.schema import FAILURE, FAILURE_SET_CONDITION
 from ccdp.runs.checkpoints import load_expert_weights
 
 PHASES = (DEMOS, RECOVERY)
@@ -69,8 +70,18 @@ class TrainingPlan:
 def expert_record(plan: Plan, name: str, normalizers: Normalizers, demos_crc: int) -> dict:
     """What a network's weights follow from: --resume keeps a checkpoint only when this is unchanged. The
     recipe's share is compiled (:attr:`ccdp.config.plan.NetworkPlan.record`); training adds the data's."""
-    return plain({**plan.networks[name].record, "normalizers": tensor_crc(*normalizers.state_dict().values()),
+    return plain({**plan.networks[name].record, "normalizers": tensor_crc(*_read_normalizers(plan, name, normalizers)),
                   "demos": demos_crc})
+
+
+def _read_normalizers(plan: Plan, name: str, normalizers: Normalizers) -> list:
+    """The normalizer tensors a network's training reads: the key feature's only where failures are among its
+    conditions or its data (a policy trained on the demonstrations alone is the same network whatever key
+    feature the run's failure memory uses, so two methods that differ only there share it)."""
+    net = plan.networks[name]
+    reads_feature = not net.single_phase or any(c in (FAILURE, FAILURE_SET_CONDITION) for c in net.spec.get("conditions", ()))
+    state = normalizers.state_dict()
+    return [v for k, v in state.items() if reads_feature or not k.startswith("key_feature.")]
 
 
 def fit_steps(plan: Plan, keep: dict[str, bool], partials: dict) -> tuple[list[FitStep], list[str]]:
