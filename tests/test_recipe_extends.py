@@ -67,6 +67,24 @@ def test_a_sampler_of_another_type_replaces_the_base_sampler(tmp_path):
     assert load_recipe(same).sampler["steps"] == 5 and load_recipe(same).sampler["eta"] == 1.0
 
 
+def test_an_expert_of_another_type_replaces_the_base_expert(tmp_path):
+    """A UNet takes none of the MLP's options: ``experts: {prior: {type: unet, ...}}`` over an MLP prior keeps
+    none of its ``hidden``, in a delta and in the ``quick`` section; the other experts and the same type merge."""
+    write(tmp_path, "_base.yaml", BASE)
+    delta = write(tmp_path, "unet.yaml", "extends: _base.yaml\n"
+                                         "experts: {prior: {type: unet, conditions: [], down_dims: [8, 16]}}\n")
+    prior = load_recipe(delta).experts["prior"]
+    assert prior["type"] == "unet" and list(prior["down_dims"]) == [8, 16] and "hidden" not in prior
+    assert load_recipe(delta).experts["state"]["hidden"] == [8]
+    quick = write(tmp_path, "quick.yaml", "extends: _base.yaml\nquick:\n"
+                                          "  experts: {state: {type: unet, conditions: [observation]}}\n")
+    assert "hidden" in load_recipe(quick).experts["state"]
+    state = load_recipe(quick, quick=True).experts["state"]
+    assert state["type"] == "unet" and "hidden" not in state
+    same = write(tmp_path, "same.yaml", "extends: _base.yaml\nexperts: {prior: {type: mlp, hidden: [4]}}\n")
+    assert load_recipe(same).experts["prior"]["hidden"] == [4] and load_recipe(same).experts["prior"]["conditions"] == []
+
+
 def test_delta_merges_over_its_base_and_wins(tmp_path):
     write(tmp_path, "_base.yaml", BASE)
     delta = write(tmp_path, "delta.yaml", "extends: _base.yaml\nmethod: mine\n"

@@ -40,6 +40,7 @@ from omegaconf.errors import OmegaConfBaseException
 from ccdp.config.checks import _describe, first_line
 from ccdp.config.schema import TOP_LEVEL_KEYS, Recipe
 from ccdp.config.validate import validate
+from ccdp.config.retype import without_retyped
 from ccdp.errors import RecipeError
 
 EXTENDS = "extends"
@@ -154,32 +155,9 @@ def _without_extends(raw: DictConfig) -> DictConfig:
     return OmegaConf.masked_copy(raw, [k for k in raw if k != EXTENDS]) if EXTENDS in raw else raw
 
 
-#: sections whose options belong to their ``type``: a delta that names another type replaces the section
-RETYPED = (("sampler",), ("quick", "sampler"))
-
-
-def _without_retyped(base: DictConfig, delta: DictConfig) -> DictConfig:
-    """``base`` less each :data:`RETYPED` section to which ``delta`` gives another ``type`` (DDPM takes none of
-    DPM-Solver's options, so ``sampler: {type: ddpm}`` over ``{type: dpm_solver, steps: 16}`` is DDPM alone)."""
-    plain = None
-    for path in RETYPED:
-        mine, theirs = delta, base
-        for part in path:
-            mine = mine.get(part) if isinstance(mine, DictConfig) else None
-            theirs = theirs.get(part) if isinstance(theirs, DictConfig) else None
-        if (isinstance(mine, DictConfig) and isinstance(theirs, DictConfig) and "type" in mine
-                and mine.get("type") != theirs.get("type")):
-            plain = OmegaConf.to_container(base, resolve=False) if plain is None else plain
-            holder = plain
-            for part in path[:-1]:
-                holder = holder[part]
-            holder[path[-1]] = {}
-    return base if plain is None else OmegaConf.create(plain)
-
-
 def _over(base: DictConfig, delta: DictConfig, shown: str, key: str | None) -> DictConfig:
     """``delta`` merged over ``base`` (omegaconf's merge; keys ordered as the module docstring says)."""
-    base = _without_retyped(base, delta)
+    base = without_retyped(base, delta)
     try:
         merged = OmegaConf.merge(base, delta)
     except (OmegaConfBaseException, TypeError, ValueError) as error:
@@ -263,8 +241,8 @@ def _merge(cfg: DictConfig, overrides: Sequence[str], quick: bool) -> dict:
         if not isinstance(cfg.quick, DictConfig):
             raise RecipeError("must be a mapping of sections to merge over the recipe", key="quick")
         partial = cfg.quick
-        base = _without_retyped(OmegaConf.masked_copy(cfg, [k for k in cfg if k != "quick"]),
-                                OmegaConf.create({"sampler": partial.get("sampler")}))
+        base = without_retyped(OmegaConf.masked_copy(cfg, [k for k in cfg if k != "quick"]),
+                                partial)
         try:
             cfg = OmegaConf.merge(base, partial)
         except (OmegaConfBaseException, TypeError, ValueError) as error:

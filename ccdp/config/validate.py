@@ -15,6 +15,7 @@ from ccdp.config.checks import (MAX_SAMPLES, MAX_STEPS, _describe, boolean, firs
                                machine_memory, mapping, number, resolve_train, seed, sequence, text,
                                train_keys_have_effect)
 from ccdp.errors import CCDPError, RecipeError
+from ccdp.config.retype import without_retyped
 
 from ccdp.config.schema import (FAILURE, FAILURE_SET, FAILURE_SET_CONDITION, FAILURE_SET_MASK,
                                 GRAPH_EXPERT, MODULE_PATTERN, OBSERVATION, REGION, REQUIRED_KEYS, SECTIONS,
@@ -419,7 +420,8 @@ def _check_quick(cfg: dict, source: str | None) -> dict:
             raise RecipeError(f"unknown section (known: {', '.join(k for k in TOP_LEVEL_KEYS if k != 'quick')})",
                               key=f"quick.{key}")
     base = {k: v for k, v in cfg.items() if k != "quick"}
-    merged = OmegaConf.to_container(OmegaConf.merge(OmegaConf.create(base), OmegaConf.create(partial)))
+    merged = OmegaConf.to_container(OmegaConf.merge(without_retyped(OmegaConf.create(base), OmegaConf.create(partial)),
+                                                    OmegaConf.create(partial)))
     try:
         validate(merged, source)
     except RecipeError as error:
