@@ -20,7 +20,7 @@ Parts (each printed as a table; proportions with their Wilson 95 % interval):
   once with the recipe's reduce and once with the other (``sum`` / ``mean``). A working hole puts
   ~0 on the failed baskets.
 - ``release``: where the run's graph with no failure releases its cubes: the distance of the chunk's last
-  waypoint to the nearest basket centre (inside a shaft / within 7 cm / beyond 10 cm), under DDPM at
+  waypoint to the nearest basket centre (inside a shaft / within 7 cm / beyond 10 cm), under the recipe's own sampler, DDPM at
   sampling temperatures 1, 0.7, 0.5 (the added noise scaled) and DDIM with η = 0, and how far the distant
   ones lie from the points halfway between two neighbouring baskets (mode interpolation lies there).
 - ``reduce``: the run evaluated (``ccdp.evaluate.rollout.evaluate``, ``--episodes`` episodes of the split)
@@ -194,8 +194,8 @@ def exact(run, demos, samples: int) -> None:
 class TemperedDDPM(DDPMSampler):
     """DDPM whose added noise is scaled by ``tau`` (a lower sampling temperature; ``tau`` = 1: DDPM itself)."""
 
-    def __init__(self, sampler: DDPMSampler, tau: float):
-        super().__init__(sampler.schedule, variance=sampler.variance, clip_x0=sampler.clip_x0)
+    def __init__(self, schedule, tau: float, clip_x0: float | None = 1.0):
+        super().__init__(schedule, clip_x0=clip_x0)
         self.tau = float(tau)
 
     def coefficients_key(self) -> tuple:
@@ -209,14 +209,16 @@ class TemperedDDPM(DDPMSampler):
 
 def release(run, samples: int, split: str) -> None:
     """Where the run's graph (no failure) releases its cubes: the (Chebyshev) distance of the chunk's last
-    waypoint to the nearest basket centre, under DDPM at temperatures 1 / 0.7 / 0.5 and DDIM (η = 0)."""
+    waypoint to the nearest basket centre, under the recipe's sampler, DDPM at temperatures 1 / 0.7 / 0.5 and DDIM (η = 0)."""
     env = op.ObjectPacking(batch_size=samples, seed=0, split=split)
     obs = env.reset()[keys.OBSERVATION]
     policy = build_policy(run, seed=1)
     eps = compose(run.recipe.cfg["graph"], run.experts, num_train_steps=policy.sampler.schedule.num_steps)
-    samplers = {f"DDPM, temperature {tau}": TemperedDDPM(policy.sampler, tau) for tau in (1.0, 0.7, 0.5)}
+    schedule, clip = policy.sampler.schedule, run.recipe.cfg["sampler"].get("clip_x0", 1.0)
+    samplers = {f"recipe's ({run.recipe.cfg['sampler']['type']})": policy.sampler}
+    samplers.update({f"DDPM, temperature {tau}": TemperedDDPM(schedule, tau, clip) for tau in (1.0, 0.7, 0.5)})
     samplers.update({f"DDIM {k} steps, eta 0": build_sampler({"type": "ddim", "steps": k, "eta": 0.0},
-                                                              policy.sampler.schedule) for k in (100, 25)})
+                                                              schedule) for k in (100, 25)})
     mids = (op.BASKETS[:-1] + op.BASKETS[1:]) / 2
     print(f"release  {samples} {split} chunks, no failure: share of release points whose distance to the nearest "
           "basket centre is < 3.5 cm (inside a shaft) / < 7 cm / > 10 cm; nearest basket 0 / 1 / 2; far ones' "
