@@ -11,4 +11,4 @@ extends: ccdp_set.yaml
 method: ccdp
 candidates: {count: 16, reject: false, keep: likely, expert: graph, when: always}
 quick:
-  candidates: null   # quick experts interpolate too much for it to help, at ~8x the evaluation
+  candidates: {count: 8}   # val 97 against 100 with 16, at 56 % of the evaluation time (docs/results/history.md)

@@ -26,3 +26,7 @@ graph:
     - {expert: state, weight: 1.0}
     - {expert: recovery, foreach: failures, weight: 1.0}
 failures: {feature: final_state, delta_z: 0.3, max_failures: 8}
+quick:   # the prior and state experts as small temporal UNets, as every OP expert at quick size (dp.yaml)
+  experts:
+    prior: {type: unet, conditions: [], down_dims: [32, 64], kernel_size: 3}
+    state: {type: unet, conditions: [observation], down_dims: [32, 64], kernel_size: 3}

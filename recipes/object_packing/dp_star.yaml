@@ -6,5 +6,7 @@ method: dp_star
 experts:
   policy: {type: mlp, conditions: [observation, region], hidden: [256, 512, 1024]}
 graph: policy
+quick:   # a small temporal UNet, as every OP expert at quick size (dp.yaml)
+  experts: {policy: {type: unet, conditions: [observation, region], down_dims: [32, 64], kernel_size: 3}}
 failures: {feature: region}
 selector: {type: region, regions: labels, mode: uniform}
