@@ -28,4 +28,4 @@ failures: {feature: final_state, delta_z: 0.3, max_failures: 8}
 quick:
   demos: {}   # merges nothing: places experts after demos in the quick section
   experts: {prior: {hidden: [256, 256, 256]}, state: {hidden: [256, 256, 256]}, history: {hidden: [256, 256, 256]},
-            recovery: {hidden: [256, 256, 256], train: {steps: 2000}}}
+            recovery: {hidden: [256, 256, 256], train: {steps: 1500}}}   # val 100 = 100 with 2 000 (docs/results/history.md)

@@ -4,7 +4,8 @@
 # it is a random search.
 extends: _base.yaml
 method: dp
+# Its expert is named and specified as CCDP's state expert, so a reproduction that runs both trains it once.
 experts:
-  policy: {type: mlp, conditions: [observation], hidden: [256, 256, 256]}
-graph: policy
+  state: {type: mlp, conditions: [observation], hidden: [256, 256, 256]}
+graph: state
 failures: {feature: action, delta_z: 0.16, max_failures: 30}   # recorded only to measure repeat_failure_rate

@@ -8,4 +8,4 @@ method: ccdp
 candidates: {count: 8, keep: likely, expert: graph}
 quick:
   demos: {}   # merges nothing: places experts after demos in the quick section
-  experts: {recovery: {train: {steps: 2000}}}
+  experts: {recovery: {train: {steps: 1000}}}   # val +3 [−1, +7] against 2 000 (docs/results/history.md)
