@@ -292,6 +292,10 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     run = load_run(args.run)
+    drawn = run  # the sampled parts draw one chunk per row: the run's candidate chunks left out
+    if run.recipe.candidates is not None:
+        drawn = TrainedRun(run.path, load_recipe(run.path / "recipe.yaml", ["candidates=null"]), run.experts,
+                           run.normalizers)
     parts = args.parts.split(",")
     if "replay" in parts:
         replay(args.split, args.episodes)
@@ -301,9 +305,9 @@ def main() -> None:
     if "exact" in parts:
         exact(run, load_demos(args.demos or run.path / "demos")[0], args.samples)
     if "holes" in parts:
-        holes(run, z_fail, args.samples, args.split)
+        holes(drawn, z_fail, args.samples, args.split)
     if "release" in parts:
-        release(run, args.samples, args.split)
+        release(drawn, args.samples, args.split)
     if "reduce" in parts:
         reduces(run, args.episodes, args.split)
     if "rollout" in parts:
