@@ -310,8 +310,9 @@ def test_state_dict_carries_normalizers_and_round_trips():
         ({"type": "unet", "down_dims": [8, 16], "time_embed": 8}, 8),
         ({"type": "unet", "down_dims": [8, 16, 16], "time_embed": 8, "kernel_size": 3}, 5),
         ({"type": "unet", "down_dims": [8, 16], "time_embed": 8}, 1),
+        ({"type": "unet", "down_dims": [8, 16], "time_embed": 8, "activation": "silu"}, 8),
     ],
-    ids=["mlp-L1", "mlp-L8", "film-L1", "film-L8", "unet-L8", "unet3-L5", "unet-L1"],
+    ids=["mlp-L1", "mlp-L8", "film-L1", "film-L8", "unet-L8", "unet3-L5", "unet-L1", "unet-silu-L8"],
 )
 def test_builtin_shapes_and_gradients(spec, length):
     shapes = {"observation": (3,), "history": (2, 2)}
@@ -381,3 +382,26 @@ def test_offset_from_feeds_the_offset_between_noisy_chunk_and_failure():
     with pytest.raises(RecipeError, match="L·D = 4") as err:
         build_expert(spec, action_shape=(2, 2), condition_shapes={"failure": (3,)})
     assert err.value.key == "offset_from"
+
+
+@pytest.mark.parametrize("spec, slots", [
+    ({"type": "mlp", "hidden": [16, 16]}, None),
+    ({"type": "unet", "down_dims": [8, 16], "time_embed": 8}, None),
+    ({"type": "set_mlp", "hidden": [16, 16], "set_hidden": 8}, 4),
+], ids=["mlp", "unet", "set_mlp"])
+def test_activation_reaches_every_layer_and_the_time_embedding(spec, slots):
+    """``activation: silu`` leaves no Mish anywhere in the network, its time embedding included; the default is
+    Mish throughout (checkpoints trained before the option keep their function)."""
+    shapes = {"observation": (3,)}
+    conditions = ["observation"]
+    if slots:
+        shapes = {"failure_set": (slots * 2,), "failure_set_mask": (slots,)}
+        conditions = ["failure_set"]
+    kinds = {}
+    for activation in ("mish", "silu"):
+        extra = {} if activation == "mish" else {"activation": activation}
+        net = build_expert({**spec, **extra, "conditions": conditions}, action_shape=(8, 2),
+                           condition_shapes=shapes).core.net
+        kinds[activation] = {type(m) for m in net.modules()} & {torch.nn.Mish, torch.nn.SiLU}
+        assert {type(m) for m in net.time_embedding.modules()} & {torch.nn.Mish, torch.nn.SiLU} == kinds[activation]
+    assert kinds == {"mish": {torch.nn.Mish}, "silu": {torch.nn.SiLU}}

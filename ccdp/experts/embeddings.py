@@ -35,7 +35,8 @@ def sinusoidal_embedding(t: torch.Tensor, dim: int, freqs: torch.Tensor | None =
 
 
 class TimeEmbedding(nn.Module):
-    """k -> sinusoidal(k) -> Linear -> Mish -> Linear: ``[B] -> [B, dim]`` (Chi et al.).
+    """k -> sinusoidal(k) -> Linear -> Mish (or the expert's ``activation``) -> Linear: ``[B] -> [B, dim]``
+    (Chi et al.).
 
     Sampling looks it up: a sampler's timestep tensor holds one k for every row (a stride-0
     view, see :mod:`ccdp.diffusion.sampler_base`), so under ``torch.no_grad`` the embedding of
@@ -44,12 +45,12 @@ class TimeEmbedding(nn.Module):
     chunks get the very same rows for one lookup instead of eight ops.
     """
 
-    def __init__(self, dim: int, hidden_factor: int = 4):
+    def __init__(self, dim: int, hidden_factor: int = 4, activation: str = "mish"):
         super().__init__()
         self.dim = dim
         self.register_buffer("freqs", sinusoidal_frequencies(dim), persistent=False)
         self.mlp = nn.Sequential(
-            nn.Linear(dim, dim * hidden_factor), nn.Mish(), nn.Linear(dim * hidden_factor, dim)
+            nn.Linear(dim, dim * hidden_factor), ACTIVATIONS[activation](), nn.Linear(dim * hidden_factor, dim)
         )
         self.memo = TensorMemo(size=1024)
 

@@ -86,7 +86,7 @@ class SetDenoiser(nn.Module):
         self.offset_from = 0 if self.use_offset else None  # ExpertCore.sync_offset_space maps z into a's space
         self.register_buffer("offset_scale", torch.ones(width if offset else 0))
         self.register_buffer("offset_shift", torch.zeros(width if offset else 0))
-        self.time_embedding = TimeEmbedding(time_embed)
+        self.time_embedding = TimeEmbedding(time_embed, activation=activation)
         element_in = element_dim + (width if offset else 0) + time_embed
         act = ACTIVATIONS[activation]
         self.phi = nn.Sequential(nn.Linear(element_in, set_hidden), act(), nn.Linear(set_hidden, set_hidden), act(),

@@ -1,7 +1,7 @@
 """1-D temporal convolution UNet denoiser for action chunks (Chi et al. 2023, Diffusion Policy).
 
 The chunk a^k [B, L, D] is a D-channel signal over the L waypoints. Residual
-blocks of Conv1d + GroupNorm + Mish are modulated by FiLM from the context
+blocks of Conv1d + GroupNorm + Mish (or SiLU, ``activation``) are modulated by FiLM from the context
 ``[time embedding, conditions]``; the down path halves L at every level but the
 last, the up path restores it with skip connections.
 
@@ -23,24 +23,25 @@ from ccdp.experts.base import (
     Expert,
     check_spec_keys,
     net_condition_dims,
+    spec_choice,
     spec_conditions,
     spec_int,
     spec_int_list,
     spec_nullable,
 )
 from ccdp.experts.registry import register_expert
-from ccdp.experts.embeddings import FiLM, TimeEmbedding
+from ccdp.experts.embeddings import ACTIVATIONS, FiLM, TimeEmbedding
 
 
 class ConvBlock(nn.Module):
-    """Conv1d -> GroupNorm -> Mish, length-preserving."""
+    """Conv1d -> GroupNorm -> Mish (or SiLU), length-preserving."""
 
-    def __init__(self, channels_in: int, channels_out: int, kernel_size: int, n_groups: int):
+    def __init__(self, channels_in: int, channels_out: int, kernel_size: int, n_groups: int, activation: str = "mish"):
         super().__init__()
         self.block = nn.Sequential(
             nn.Conv1d(channels_in, channels_out, kernel_size, padding=kernel_size // 2),
             nn.GroupNorm(n_groups, channels_out),
-            nn.Mish(),
+            ACTIVATIONS[activation](),
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -50,11 +51,12 @@ class ConvBlock(nn.Module):
 class ResidualBlock(nn.Module):
     """Two conv blocks, FiLM between them, and a (1×1-conv) residual path."""
 
-    def __init__(self, channels_in: int, channels_out: int, context_dim: int, kernel_size: int, n_groups: int):
+    def __init__(self, channels_in: int, channels_out: int, context_dim: int, kernel_size: int, n_groups: int,
+                 activation: str = "mish"):
         super().__init__()
-        self.first = ConvBlock(channels_in, channels_out, kernel_size, n_groups)
+        self.first = ConvBlock(channels_in, channels_out, kernel_size, n_groups, activation)
         self.film = FiLM(context_dim, channels_out)
-        self.second = ConvBlock(channels_out, channels_out, kernel_size, n_groups)
+        self.second = ConvBlock(channels_out, channels_out, kernel_size, n_groups, activation)
         self.residual = nn.Conv1d(channels_in, channels_out, 1) if channels_in != channels_out else nn.Identity()
 
     def forward(self, x: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
@@ -72,6 +74,7 @@ class UNetDenoiser(nn.Module):
         kernel_size: odd conv kernel size (5).
         n_groups: GroupNorm groups (8); must divide every entry of ``down_dims``.
         time_embed: width of the time embedding (64).
+        activation: ``mish`` (Chi et al.) or ``silu``, in every conv block and the time embedding.
     """
 
     def __init__(
@@ -82,16 +85,17 @@ class UNetDenoiser(nn.Module):
         kernel_size: int = 5,
         n_groups: int = 8,
         time_embed: int = 64,
+        activation: str = "mish",
     ):
         super().__init__()
         self.action_shape = tuple(action_shape)
         action_dim = self.action_shape[1]
         context_dim = time_embed + sum(condition_dims)
         self.length_multiple = 2 ** (len(down_dims) - 1)
-        self.time_embedding = TimeEmbedding(time_embed)
+        self.time_embedding = TimeEmbedding(time_embed, activation=activation)
 
         def block(c_in: int, c_out: int) -> ResidualBlock:
-            return ResidualBlock(c_in, c_out, context_dim, kernel_size, n_groups)
+            return ResidualBlock(c_in, c_out, context_dim, kernel_size, n_groups, activation)
 
         widths = [action_dim, *down_dims]
         levels = list(zip(widths[:-1], widths[1:]))
@@ -103,7 +107,8 @@ class UNetDenoiser(nn.Module):
         self.up = nn.ModuleList(nn.ModuleList([block(2 * b, a), block(a, a)]) for a, b in reversed(levels[1:]))
         self.upsample = nn.ModuleList(nn.ConvTranspose1d(a, a, 4, stride=2, padding=1) for a, _ in reversed(levels[1:]))
         first = down_dims[0]
-        self.final = nn.Sequential(ConvBlock(first, first, kernel_size, n_groups), nn.Conv1d(first, action_dim, 1))
+        self.final = nn.Sequential(ConvBlock(first, first, kernel_size, n_groups, activation),
+                                   nn.Conv1d(first, action_dim, 1))
 
     def forward(self, noisy_action: torch.Tensor, t: torch.Tensor, *conditions: torch.Tensor) -> torch.Tensor:
         length = noisy_action.shape[1]
@@ -128,8 +133,10 @@ class UNetDenoiser(nn.Module):
 
 @register_expert("unet")
 def build_unet(spec: dict, action_shape: tuple, condition_shapes: dict) -> Expert:
-    """Recipe keys: ``down_dims`` ([64, 128]), ``kernel_size`` (5, odd), ``n_groups`` (8), ``time_embed`` (64)."""
-    check_spec_keys(spec, ("down_dims", "kernel_size", "n_groups", "time_embed"), kind="expert type 'unet'")
+    """Recipe keys: ``down_dims`` ([64, 128]), ``kernel_size`` (5, odd), ``n_groups`` (8), ``time_embed`` (64),
+    ``activation`` (mish | silu)."""
+    check_spec_keys(spec, ("down_dims", "kernel_size", "n_groups", "time_embed", "activation"),
+                    kind="expert type 'unet'")
     conditions = spec_conditions(spec, condition_shapes)
     nullable = spec_nullable(spec)
     down_dims = spec_int_list(spec, "down_dims", (64, 128))
@@ -149,6 +156,7 @@ def build_unet(spec: dict, action_shape: tuple, condition_shapes: dict) -> Exper
         kernel_size=kernel_size,
         n_groups=n_groups,
         time_embed=spec_int(spec, "time_embed", 64),
+        activation=spec_choice(spec, "activation", "mish", ACTIVATIONS),
     )
     return Expert(
         net, conditions, condition_shapes=condition_shapes, nullable=nullable, action_shape=action_shape
