@@ -8,7 +8,7 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "ccdp"
 ORDER = ["errors", "keys", "tdio", "util", "diffusion", "experts", "composers", "tasks", "config", "demos", "runs",
-         "policy", "train", "evaluate", "reproduce", "cli"]
+         "policy", "train", "evaluate", "tune", "reproduce", "cli"]
 
 
 def _stage(module: str) -> str | None:

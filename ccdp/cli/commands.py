@@ -376,3 +376,32 @@ def cli_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+
+
+def cli_tune(args: argparse.Namespace) -> int:
+    from ccdp.errors import OutputError
+    from ccdp.tune.study import STORAGE_FILE, tune
+    from ccdp.util.files import probe_writable
+
+    trials, episodes = _int(args.trials, "--trials", 1), _int(args.episodes, "--episodes", 1)
+    rungs, seed = _int(args.rungs, "--rungs", 1), _seed(args.seed)
+    workers = _int(args.workers, "--workers", 1)
+    if args.split != "val":
+        raise CCDPError(f"--split: ccdp tune chooses settings on the val split only, got {args.split!r} (the test "
+                        "split is for the number reported after tuning)")
+    run, out = Path(args.run).resolve(), Path(args.out)
+    if not (run / "recipe.yaml").is_file():
+        raise CCDPError(f"{args.run}: not a ccdp run directory (no recipe.yaml); train one with `ccdp train`")
+    if out.resolve() == run or run in out.resolve().parents:
+        raise OutputError(f"--out {out}: lies inside the run {args.run}; give a folder of its own")
+    if out.exists():
+        if not out.is_dir():
+            raise OutputError(f"--out {out}: is a file; give a folder (a new one, or one a ccdp tune study holds)")
+        if any(out.iterdir()) and not (out / STORAGE_FILE).is_file():
+            raise OutputError(f"--out {out}: holds files that ccdp tune did not write; give a new folder")
+    else:
+        out.mkdir(parents=True)
+    probe_writable(out)
+    tune(run, out, trials=trials, episodes=episodes, split=args.split, space_file=args.space, rungs=rungs,
+         seed=seed, workers=workers)
+    return 0

@@ -36,6 +36,7 @@ from ccdp.cli.commands import (
     cli_run,
     cli_tasks,
     cli_train,
+    cli_tune,
 )
 from ccdp.errors import CCDPError
 
@@ -197,6 +198,34 @@ def build_parser() -> argparse.ArgumentParser:
     _add_device(reproduce)
     _add_workers(reproduce)
     reproduce.set_defaults(handler=cli_reproduce)
+
+    tune = commands.add_parser("tune", help="search a trained run's sampling side on the val split (Optuna)",
+                               description="Search the sampling side of a trained run with Optuna's TPE sampler, "
+                                           "nothing retrained: graph weights (after_failure ones included), "
+                                           "failures.delta_z, candidates, sampler and steps, correctors. Each trial "
+                                           "evaluates the first N val scenarios (the same ones for every trial); "
+                                           "the median pruner stops a trial after a batch of them. The space comes "
+                                           "from --space FILE, else the recipe's 'tune:' section, else a default "
+                                           "around the hand-set CCDP weights. Writes OUT/trials.csv, best.json, "
+                                           "tuned.yaml (the tuned recipe as a delta of the original) and "
+                                           "importance.png; a second call with the same OUT resumes the study.")
+    tune.add_argument("run", metavar="RUN", help="run folder written by 'ccdp train'")
+    tune.add_argument("--out", required=True, metavar="DIR",
+                      help="study folder (new, or one a previous ccdp tune of this run wrote: then it resumes)")
+    tune.add_argument("--trials", default="40", metavar="N",
+                      help="trials to finish, complete or pruned (default 40; the first is the hand-set recipe)")
+    tune.add_argument("--episodes", default="100", metavar="N", help="val scenarios per trial (default 100)")
+    tune.add_argument("--split", default="val", metavar="val",
+                      help="scenario stream the trials are evaluated on: val, the only one accepted")
+    tune.add_argument("--space", metavar="FILE",
+                      help="search space YAML: override keys to {float: [lo, hi], log: true}, {int: [lo, hi]} or "
+                           "{choice: [...]} (default: the recipe's tune: section, else the default space)")
+    tune.add_argument("--rungs", default="4", metavar="K",
+                      help="batches a trial's episodes are evaluated in; the pruner may stop it after each (default 4)")
+    tune.add_argument("--seed", default="0", metavar="S",
+                      help="seed of the val scenarios and of the TPE sampler (default 0)")
+    _add_workers(tune)
+    tune.set_defaults(handler=cli_tune)
 
     recipe = commands.add_parser("recipe", help="recipe tools ('ccdp recipe check RECIPE')",
                                  description="Recipe tools.")

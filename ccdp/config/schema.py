@@ -76,7 +76,7 @@ RECOVERY = {
 }
 DATA_SOURCES = {"demos": {}, "recovery": RECOVERY}
 TOP_LEVEL_KEYS = ("task", "method", "task_args", "seed", "plugins", "horizon", "demos", "experts", "graph", "failures",
-                  "candidates", "selector", "diffusion", "sampler", "train", "eval", "quick")
+                  "candidates", "selector", "diffusion", "sampler", "train", "eval", "tune", "quick")
 REQUIRED_KEYS = ("task", "experts", "graph")
 EXPERT_KEYS = ("type", "conditions", "condition_dropout", "data", "train", "residual")  # plus the type's own options
 VIEW_KEYS = ("from", "conditions")

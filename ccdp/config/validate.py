@@ -65,11 +65,26 @@ def validate(cfg: dict, source: str | None) -> Recipe:
     out["eval"].setdefault("max_attempts", info.default_budget)
     _check_sampling_memory(out, schedule, dims)
     _check_synthesis_memory(out, dims)
+    if cfg.get("tune") is not None:
+        out["tune"] = _tune_space(cfg["tune"])
     if cfg.get("quick") is not None:
         out["quick"] = _check_quick(cfg, source)
     recipe = Recipe(cfg={k: out[k] for k in TOP_LEVEL_KEYS if k in out}, source=source,
                     graph_node=graph_node, dims=dims, schedule=schedule)
     return recipe
+
+
+def _tune_space(space: Any) -> dict:
+    """``tune:``, the search space of ``ccdp tune`` (:mod:`ccdp.tune.space`): a mapping of override keys to
+    distributions. Only its shape is checked here; ``ccdp tune`` checks each key and range against the run."""
+    if not isinstance(space, dict) or not space:
+        raise RecipeError("must be a mapping of sampling-side override keys to distributions, e.g. "
+                          "{failures.delta_z: {float: [0.05, 0.5]}} (ccdp tune)", key="tune")
+    for key, entry in space.items():
+        if not isinstance(entry, dict):
+            raise RecipeError(f"must be a distribution such as {{float: [low, high]}} or {{choice: [...]}}, got "
+                              f"{_describe(entry)}", key=f"tune.{key}")
+    return copy.deepcopy(space)
 
 
 def _import_plugins(plugins: Any) -> list[str]:

@@ -31,6 +31,7 @@ results of one process, byte for byte (at the same per-process thread count).
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -135,12 +136,15 @@ def policy_seed(seed: int, split: str) -> int:
 
 def evaluate(run: TrainedRun | str | Path, episodes: int, seed: int = 0, batch_size: int | None = None,
              progress: bool = True, split: str = "test", device: str | torch.device | None = None,
-             workers: int = 1) -> dict:
+             workers: int = 1, after_batch: Callable[[int, int], None] | None = None) -> dict:
     """Roll out episodes 0 … ``episodes``-1 of the ``split`` scenario stream; the results dict (docs/design.md).
 
     Scenario *i* is (task, split, seed, i) and each episode draws its policy noise from its own
     generator, so the results do not depend on ``batch_size`` (scenes rolled out at once, split over
     ``workers`` processes when more than one) nor on ``workers``. The policy samples on ``device``.
+
+    ``after_batch(episodes_done, successes_done)`` is called after each batch of scenes (``ccdp tune`` prunes a
+    trial on its partial success there; an exception it raises ends the evaluation).
     """
     if split not in SPLITS or split == "demo":
         raise CCDPError(f"--split: must be 'test' or 'val', got {split!r}")
@@ -175,6 +179,8 @@ def evaluate(run: TrainedRun | str | Path, episodes: int, seed: int = 0, batch_s
                       for i in range(n)]
         env.close()
         bar.update(n)
+        if after_batch is not None:
+            after_batch(start + n, int(sum(int(p["success"].sum()) for p in parts)))
     bar.close()
     m = {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
     total = lambda k: int(m[k].sum())  # noqa: E731

@@ -35,8 +35,8 @@ SAMPLING_KEYS: dict[str, tuple[str, ...] | None] = {
     "failures": ("delta_z", "max_failures"),
     "selector": ("mode",),
 }
-#: keys that are not the sampling side's and not a training's either (a label, the --quick section, a plugin list)
-NOT_TRAINING = ("method", "quick")
+#: keys that are not the sampling side's and not a training's either (a label, the --quick section, the tune space)
+NOT_TRAINING = ("method", "quick", "tune")
 ALLOWED = ("graph.*, candidates, sampler.*, failures.delta_z, failures.max_failures, selector.mode, eval.episodes, "
            "eval.max_attempts, eval.batch_size")
 
