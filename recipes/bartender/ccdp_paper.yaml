@@ -26,6 +26,7 @@ graph:
     - {expert: recovery, foreach: failures, weight: 1.0}
 failures: {feature: final_state, delta_z: 0.3, max_failures: 8}
 quick:
-  demos: {}   # merges nothing: places experts after demos in the quick section
-  experts: {prior: {hidden: [256, 256, 256]}, state: {hidden: [256, 256, 256]}, history: {hidden: [256, 256, 256]},
-            recovery: {hidden: [256, 256, 256], train: {steps: 1500}}}   # val 100 = 100 with 2 000 (docs/results/history.md)
+  demos: {}   # merges nothing: places experts after demos in the quick section; SiLU, as every quick expert
+  experts: {prior: {hidden: [256, 256, 256], activation: silu}, state: {hidden: [256, 256, 256], activation: silu},
+            history: {hidden: [256, 256, 256], activation: silu},
+            recovery: {hidden: [256, 256, 256], activation: silu, train: {steps: 1500}}}   # val 100 = 100 with 2 000 (docs/results/history.md)

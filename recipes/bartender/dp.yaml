@@ -6,5 +6,5 @@ experts:
   policy: {type: mlp, conditions: [observation, history], hidden: [256, 512, 1024]}
 graph: policy
 quick:
-  demos: {}   # merges nothing: places experts after demos in the quick section
-  experts: {policy: {hidden: [256, 256, 256]}}
+  demos: {}   # merges nothing: places experts after demos in the quick section; SiLU, as every quick expert
+  experts: {policy: {hidden: [256, 256, 256], activation: silu}}

@@ -10,5 +10,5 @@ graph: policy
 failures: {feature: region}
 selector: {type: region, regions: labels, mode: uniform}
 quick:
-  demos: {}   # merges nothing: places experts after demos in the quick section
-  experts: {policy: {hidden: [256, 256, 256]}}
+  demos: {}   # merges nothing: places experts after demos in the quick section; SiLU, as every quick expert
+  experts: {policy: {hidden: [256, 256, 256], activation: silu}}

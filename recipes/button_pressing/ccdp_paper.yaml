@@ -27,4 +27,7 @@ graph:
 failures: {feature: action, delta_z: 0.16, max_failures: 30}
 quick:
   train: {}   # merges nothing: places experts after train in the quick section
-  experts: {recovery: {train: {steps: 4000}}}
+  experts:   # SiLU at quick size: a training step costs 0.55-0.8x Mish's on the CPU, val unchanged (docs/results/history.md)
+    prior: {activation: silu}
+    state: {activation: silu}
+    recovery: {activation: silu, train: {steps: 4000}}

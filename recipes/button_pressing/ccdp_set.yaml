@@ -23,3 +23,8 @@ graph:
     - {expert: state, weight: 1.0}
     - {expert: recovery, weight: {value: 0.0, after_failure: 1.0}}   # one term, once something failed
 failures: {feature: action, delta_z: 0.16, max_failures: 30}
+quick:   # SiLU at quick size: a training step costs 0.55-0.8x Mish's on the CPU, val unchanged (docs/results/history.md)
+  experts:
+    prior: {activation: silu}
+    state: {activation: silu}
+    recovery: {activation: silu}

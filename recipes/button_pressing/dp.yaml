@@ -9,3 +9,6 @@ experts:
   state: {type: mlp, conditions: [observation], hidden: [256, 256, 256]}
 graph: state
 failures: {feature: action, delta_z: 0.16, max_failures: 30}   # recorded only to measure repeat_failure_rate
+quick:   # SiLU at quick size: a training step costs 0.55-0.8x Mish's on the CPU, val unchanged (docs/results/history.md)
+  experts:
+    state: {activation: silu}

@@ -11,3 +11,6 @@ experts:
 graph: policy
 failures: {feature: region, delta_z: 0.16}   # delta_z: only for measuring repeat_failure_rate (in action space)
 selector: {type: region, regions: grid, bins: [5, 5], mode: uniform}
+quick:   # SiLU at quick size: a training step costs 0.55-0.8x Mish's on the CPU, val unchanged (docs/results/history.md)
+  experts:
+    policy: {activation: silu}

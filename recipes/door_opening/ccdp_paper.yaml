@@ -28,3 +28,9 @@ graph:
     - {expert: history, weight: {value: 1.0, after_failure: 0.0}}
     - {expert: recovery, foreach: failures, weight: 1.0}
 failures: {feature: action, delta_z: 0.3, max_failures: 8}
+quick:   # SiLU at quick size: a training step costs 0.55-0.8x Mish's on the CPU, val unchanged (docs/results/history.md)
+  experts:
+    prior: {activation: silu}
+    state: {activation: silu}
+    history: {activation: silu}
+    recovery: {activation: silu}

@@ -6,3 +6,6 @@ method: dp
 experts:
   policy: {type: mlp, conditions: [observation, history], hidden: [256, 512, 1024]}
 graph: policy
+quick:   # SiLU at quick size: a training step costs 0.55-0.8x Mish's on the CPU, val unchanged (docs/results/history.md)
+  experts:
+    policy: {activation: silu}

@@ -27,7 +27,10 @@ graph:
     - {expert: recovery, foreach: failures, weight: 1.0}
 failures: {feature: primitive, delta_z: 0.5, max_failures: 4}
 quick:
-  experts:
+  experts:   # SiLU at quick size: a training step costs 0.55-0.8x Mish's on the CPU, val unchanged (docs/results/history.md)
+    prior: {activation: silu}
+    state: {activation: silu}
     recovery:
+      activation: silu
       train: {steps: 1500}
       data: {states: 60, actions_per_state: 40}

@@ -8,3 +8,6 @@ experts:
 graph: policy
 failures: {feature: region}
 selector: {type: region, regions: labels, mode: uniform}
+quick:   # SiLU at quick size: a training step costs 0.55-0.8x Mish's on the CPU, val unchanged (docs/results/history.md)
+  experts:
+    policy: {activation: silu}

@@ -28,5 +28,6 @@ graph:
 failures: {feature: final_state, delta_z: 0.3, max_failures: 8}
 quick:   # the prior and state experts as small temporal UNets, as every OP expert at quick size (dp.yaml)
   experts:
-    prior: {type: unet, conditions: [], down_dims: [32, 64], kernel_size: 3}
-    state: {type: unet, conditions: [observation], down_dims: [32, 64], kernel_size: 3}
+    prior: {type: unet, conditions: [], down_dims: [32, 64], kernel_size: 3, activation: silu}
+    state: {type: unet, conditions: [observation], down_dims: [32, 64], kernel_size: 3, activation: silu}
+    recovery: {activation: silu}

@@ -7,5 +7,6 @@ method: dp
 experts:
   state: {type: mlp, conditions: [observation], hidden: [256, 512, 1024]}
 graph: state
-quick:   # 1 000 steps of batch 256: a small temporal UNet, since an MLP trained so briefly releases between baskets
-  experts: {state: {type: unet, conditions: [observation], down_dims: [32, 64], kernel_size: 3}}
+quick:   # 1 000 steps of batch 256: a small temporal UNet, since an MLP trained so briefly releases between baskets;
+         # SiLU, as every quick expert (docs/results/history.md)
+  experts: {state: {type: unet, conditions: [observation], down_dims: [32, 64], kernel_size: 3, activation: silu}}

@@ -7,6 +7,6 @@ experts:
   policy: {type: mlp, conditions: [observation, region], hidden: [256, 512, 1024]}
 graph: policy
 quick:   # a small temporal UNet, as every OP expert at quick size (dp.yaml)
-  experts: {policy: {type: unet, conditions: [observation, region], down_dims: [32, 64], kernel_size: 3}}
+  experts: {policy: {type: unet, conditions: [observation, region], down_dims: [32, 64], kernel_size: 3, activation: silu}}
 failures: {feature: region}
 selector: {type: region, regions: labels, mode: uniform}
