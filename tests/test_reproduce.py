@@ -269,10 +269,10 @@ def test_a_bad_jobs_count_exits_2_and_writes_nothing(recipes, tmp_path, capsys, 
 
 
 def test_the_largest_training_is_submitted_first_counting_unets_and_a_set_experts_encoder():
-    """The shipped quick plan: BP's set-conditioned recovery expert (φ on up to 24 slots per row) makes BP the
-    largest training, although its trunks are the smallest, and a smaller set_size makes the run smaller;
-    object packing's temporal UNets rank it second (counted as an MLP of as many multiply-adds, below door
-    opening)."""
+    """The shipped quick plan, in the order the stage times measure it (OP 636, BP about 320, DO 234 stage-seconds):
+    object packing's temporal UNets make it the largest training (counted as an MLP of as many multiply-adds, it
+    would rank below door opening); BP's set-conditioned recovery expert (φ on up to 24 slots per row) ranks BP
+    second although its trunks are the smallest, and a smaller set_size makes the run smaller."""
     from pathlib import Path
 
     from ccdp.reproduce.jobs import plan_jobs
@@ -282,7 +282,7 @@ def test_the_largest_training_is_submitted_first_counting_unets_and_a_set_expert
     jobs = plan_jobs(Path("runs/quick"), tasks=tasks, methods=["dp", "dp_star", "ccdp"], quick=True, seed=0,
                      recipes=Path(__file__).parents[1] / "recipes", train_seeds=[0])  # plans only, writes nothing
     work = {t: sum(training_work(j) for j in jobs if j.task == t) for t in tasks}
-    assert sorted(work, key=work.get, reverse=True)[:3] == ["button_pressing", "object_packing", "door_opening"], work
+    assert sorted(work, key=work.get, reverse=True)[:3] == ["object_packing", "button_pressing", "door_opening"], work
     op = [j for j in jobs if j.task == "object_packing"]
     assert all(j.recipe.experts[n]["type"] == "unet" for j in op for n in j.recipe.experts if n != "recovery")
     ccdp = next(j for j in jobs if j.task == "button_pressing" and j.method == "ccdp")
