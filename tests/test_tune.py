@@ -217,3 +217,15 @@ def test_the_readme_tune_command_and_space(study, tmp_path):
     rows = read_trials(tmp_path / "readme")
     assert [r["trial"] for r in rows] == ["0", "1"]
     assert set(rows[0]) >= {"graph.terms[1].weight.after_failure", "candidates.count", "sampler"}
+
+
+def test_a_reproduced_runs_training_seed_goes_into_the_delta(tmp_path):
+    """A run trained with train.seed on top of its recipe file (as ``ccdp reproduce --train-seeds`` trains it):
+    the tuned recipe extends that file and gives the seed, so it trains the very experts that were tuned."""
+    recipe = tiny_reach2d(tmp_path, "ccdp")
+    run, out = tmp_path / "run", tmp_path / "study"
+    assert main(["train", str(recipe), "--out", str(run), "--set", "train.seed=3"]) == 0
+    assert main(["tune", str(run), "--out", str(out), "--trials", "1", "--episodes", "2"]) == 0
+    body = yaml.safe_load((out / "tuned.yaml").read_text())
+    assert body["extends"] == "../ccdp.yaml" and body["train"] == {"seed": 3}
+    assert load_recipe(out / "tuned.yaml").cfg["experts"] == load_run(run).recipe.cfg["experts"]

@@ -2,7 +2,8 @@
 
 ``tuned.yaml`` extends that file (``RUN/source.txt``; the run's resolved ``recipe.yaml`` when the file has changed
 since) and gives the tuned sections in full: ``graph``, ``candidates``, ``sampler`` whole (a list such as
-``graph.terms`` merges as a whole), ``failures`` and ``selector`` by the keys tuned. When the run was trained
+``graph.terms`` merges as a whole), ``failures`` and ``selector`` by the keys tuned, and the run's
+``train.seed`` where it was given on top of the file (``ccdp reproduce --train-seeds``). When the run was trained
 with ``--quick``, they go under ``quick:``, since they were chosen on the quick experts: ``ccdp run tuned.yaml
 --quick`` (or ``ccdp train``) then gives the tuned run, and the full-size recipe is left as it was. The file is
 checked on writing: loaded back, its sampling side is the tuned one.
@@ -23,23 +24,29 @@ from ccdp.util.files import atomic_write
 from ccdp.util.records import first_difference
 
 
-def trained_from(run: TrainedRun) -> tuple[Path, bool]:
-    """(the recipe file the run's experts were trained from, whether with ``--quick``): the file in
-    ``RUN/source.txt`` when it still gives the run's training, loaded as is or quick; else the run's own
-    ``recipe.yaml`` (as is)."""
+def trained_from(run: TrainedRun) -> tuple[Path, bool, dict]:
+    """(the recipe file the run's experts were trained from, whether with ``--quick``, the training seed it was
+    given on top: ``{"seed": S}`` or ``{}``): the file in ``RUN/source.txt`` when it still gives the run's
+    training, loaded as is or quick, with the run's ``train.seed`` (``ccdp reproduce --train-seeds`` sets it);
+    else the run's own ``recipe.yaml`` (as is)."""
     source = run.path / "source.txt"
+    seed = run.recipe.cfg.get("train", {}).get("seed")
     if source.is_file():
         original = Path(source.read_text().strip())
         if original.is_file():
             trained = _trained_part(run.recipe.cfg)
             for quick in (False, True):
-                try:
-                    candidate = load_recipe(original, quick=quick)
-                except CCDPError:
-                    break
-                if first_difference(trained, _trained_part(candidate.cfg)) is None:
-                    return original, quick
-    return run.path / "recipe.yaml", False
+                for given in ({}, {"seed": seed} if seed is not None else None):
+                    if given is None:
+                        continue
+                    try:
+                        candidate = load_recipe(original, quick=quick,
+                                                overrides=[f"train.seed={v}" for v in given.values()])
+                    except CCDPError:
+                        return run.path / "recipe.yaml", False, {}
+                    if first_difference(trained, _trained_part(candidate.cfg)) is None:
+                        return original, quick, given
+    return run.path / "recipe.yaml", False, {}
 
 
 def tuned_sections(run: TrainedRun, overrides: list[str]) -> dict:
@@ -60,14 +67,15 @@ def tuned_sections(run: TrainedRun, overrides: list[str]) -> dict:
 
 def write_tuned_recipe(run: TrainedRun, overrides: list[str], path: Path, best: dict) -> Path:
     """Write ``tuned.yaml`` (module docstring) at ``path``; returns it."""
-    original, quick = trained_from(run)
+    original, quick, seed = trained_from(run)
     sections = tuned_sections(run, overrides)
     relative = os.path.relpath(original.resolve(), path.parent.resolve())
     body: dict = {"extends": relative}
+    given = {**({"train": seed} if seed else {}), **sections}  # the run's training seed, so the delta trains it
     if quick:
-        body["quick"] = sections
+        body["quick"] = given
     else:
-        body.update(sections)
+        body.update(given)
     header = (f"# ccdp tune {run.path} --split val: trial {best['trial']} of {best['trials_finished']}, val success "
               f"{best['val_success']:.3f} on {best['val_episodes']} episodes (hand-set: "
               f"{'-' if best.get('hand_set_val_success') is None else format(best['hand_set_val_success'], '.3f')})."
@@ -77,6 +85,9 @@ def write_tuned_recipe(run: TrainedRun, overrides: list[str], path: Path, best: 
     atomic_write(path, lambda tmp: tmp.write_text(text))
     loaded = load_recipe(path, quick=quick).cfg
     expected = sampling_recipe(run, overrides).cfg
+    trained = first_difference(_trained_part(run.recipe.cfg), _trained_part(loaded))
+    if trained is not None:
+        raise RuntimeError(f"{path}: the tuned recipe would not train the run's experts ({trained})")
     for top in sections:
         difference = first_difference(expected.get(top), loaded.get(top), top)
         if difference is not None:
