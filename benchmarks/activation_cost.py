@@ -28,7 +28,7 @@ from ccdp.experts import build_expert
 ACTIVATIONS = ("mish", "silu")
 
 
-def rows(g: torch.Generator) -> dict[str, tuple[dict, tuple, dict, int]]:
+def rows() -> dict[str, tuple[dict, tuple, dict, int]]:
     """name -> (expert spec, action shape, condition shapes, batch)."""
     bp_set = {"failure_set": (30 * 2,), "failure_set_mask": (30,), "observation": (2,)}
     op_set = {"failure_set": (8 * 2,), "failure_set_mask": (8,), "observation": (6,)}
@@ -85,7 +85,7 @@ def main(argv=None) -> None:
     g = torch.Generator().manual_seed(0)
     torch.manual_seed(0)
     cases = {}
-    for name, (spec, action_shape, shapes, batch) in rows(g).items():
+    for name, (spec, action_shape, shapes, batch) in rows().items():
         inputs = inputs_for(spec, action_shape, shapes, batch, g)
         for activation in ACTIVATIONS:
             net = build_expert({**spec, "activation": activation}, action_shape=action_shape,
@@ -101,7 +101,7 @@ def main(argv=None) -> None:
             best[key][1] = min(best[key][1], forward())
     print(f"best of {args.repeats}, {torch.get_num_threads()} torch thread(s)")
     print(f"  {'expert':12s} {'train mish':>11s} {'train silu':>11s} {'ratio':>6s}   {'fwd mish':>9s} {'fwd silu':>9s} {'ratio':>6s}")
-    for name in rows(g):
+    for name in rows():
         (tm, fm), (ts, fs) = best[name, "mish"], best[name, "silu"]
         print(f"  {name:12s} {1e3 * tm:8.2f} ms {1e3 * ts:8.2f} ms {ts / tm:6.2f}   "
               f"{1e3 * fm:6.2f} ms {1e3 * fs:6.2f} ms {fs / fm:6.2f}")

@@ -4,7 +4,8 @@ Times one training step (forward, denoising loss, backward, Adam) of BP's ``set_
 (``recipes/button_pressing/ccdp.yaml``: a memory of 30 slots, φ of width 128, trunk [256]×3, batch 1 024) at
 the training sets' mean fill (sets of 1 … 24 failures drawn uniformly, 12.4 filled slots on average) and at a
 full memory, and the state expert (``mlp``, [256]×3) on the same batch, in one run, and prints the ratios.
-φ runs on the filled slots only, so its cost follows the fill.
+φ runs on the filled slots only, so its cost follows the fill. The last two rows are BP's quick recipe (SiLU,
+φ of width 64) beside the same expert with φ of width 128, at the mean fill.
 
     python benchmarks/set_expert_cost.py                 # one torch thread unless OMP_NUM_THREADS says otherwise
     python benchmarks/set_expert_cost.py --repeats 50
@@ -67,10 +68,16 @@ def main(argv=None) -> None:
                                                                                   args.repeats),
         f"set expert, full memory {SLOTS}/{SLOTS}": step_time(recovery, (a, t, members, full), args.repeats),
     }
+    quick = {"type": "set_mlp", "conditions": ["failure_set"], "hidden": [256, 256, 256], "activation": "silu"}
+    for width in (128, 64):
+        net = build_expert({**quick, "set_hidden": width}, action_shape=ACTION, condition_shapes=shapes).core.net
+        rows[f"quick (silu), set_hidden {width}, mean fill"] = step_time(net, (a, t, members, mean_fill), args.repeats)
     base = rows["state expert (mlp)"]
     print(f"training step, batch {BATCH}, {torch.get_num_threads()} torch thread(s), {args.repeats} steps per row")
     for name, seconds in rows.items():
-        print(f"  {name:34s} {1000 * seconds:8.1f} ms   {seconds / base:5.1f}x the state expert")
+        print(f"  {name:38s} {1000 * seconds:8.1f} ms   {seconds / base:5.1f}x the state expert")
+    narrow, wide = rows["quick (silu), set_hidden 64, mean fill"], rows["quick (silu), set_hidden 128, mean fill"]
+    print(f"  quick set expert, set_hidden 64 / 128: {narrow / wide:.2f}")
 
 
 if __name__ == "__main__":

@@ -376,19 +376,15 @@ def cli_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
-
-
 def cli_tune(args: argparse.Namespace) -> int:
     from ccdp.errors import OutputError
-    from ccdp.tune.study import STORAGE_FILE, tune
+    from ccdp.tune.study import STORAGE_FILE, check_split, tune
     from ccdp.util.files import probe_writable
 
     trials, episodes = _int(args.trials, "--trials", 1), _int(args.episodes, "--episodes", 1)
     rungs, seed = _int(args.rungs, "--rungs", 1), _seed(args.seed)
     workers = _int(args.workers, "--workers", 1)
-    if args.split != "val":
-        raise CCDPError(f"--split: ccdp tune chooses settings on the val split only, got {args.split!r} (the test "
-                        "split is for the number reported after tuning)")
+    check_split(args.split)  # before anything is written
     run, out = Path(args.run).resolve(), Path(args.out)
     if not (run / "recipe.yaml").is_file():
         raise CCDPError(f"{args.run}: not a ccdp run directory (no recipe.yaml); train one with `ccdp train`")

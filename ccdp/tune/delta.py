@@ -36,9 +36,7 @@ def trained_from(run: TrainedRun) -> tuple[Path, bool, dict]:
         if original.is_file():
             trained = _trained_part(run.recipe.cfg)
             for quick in (False, True):
-                for given in ({}, {"seed": seed} if seed is not None else None):
-                    if given is None:
-                        continue
+                for given in [{}] + ([{"seed": seed}] if seed is not None else []):
                     try:
                         candidate = load_recipe(original, quick=quick,
                                                 overrides=[f"train.seed={v}" for v in given.values()])
@@ -49,9 +47,8 @@ def trained_from(run: TrainedRun) -> tuple[Path, bool, dict]:
     return run.path / "recipe.yaml", False, {}
 
 
-def tuned_sections(run: TrainedRun, overrides: list[str]) -> dict:
-    """The sections the overrides touch, as the tuned recipe resolves them."""
-    tuned = sampling_recipe(run, overrides).cfg
+def tuned_sections(tuned: dict, overrides: list[str]) -> dict:
+    """The sections the overrides touch, as the tuned recipe ``tuned`` (its resolved cfg) holds them."""
     sections: dict = {}
     for item in overrides:
         top, _, rest = item.partition("=")[0].partition(".")
@@ -68,7 +65,8 @@ def tuned_sections(run: TrainedRun, overrides: list[str]) -> dict:
 def write_tuned_recipe(run: TrainedRun, overrides: list[str], path: Path, best: dict) -> Path:
     """Write ``tuned.yaml`` (module docstring) at ``path``; returns it."""
     original, quick, seed = trained_from(run)
-    sections = tuned_sections(run, overrides)
+    expected = sampling_recipe(run, overrides).cfg
+    sections = tuned_sections(expected, overrides)
     relative = os.path.relpath(original.resolve(), path.parent.resolve())
     body: dict = {"extends": relative}
     given = {**({"train": seed} if seed else {}), **sections}  # the run's training seed, so the delta trains it
@@ -84,7 +82,6 @@ def write_tuned_recipe(run: TrainedRun, overrides: list[str], path: Path, best: 
     text = header + yaml.safe_dump(body, sort_keys=False, default_flow_style=None)
     atomic_write(path, lambda tmp: tmp.write_text(text))
     loaded = load_recipe(path, quick=quick).cfg
-    expected = sampling_recipe(run, overrides).cfg
     trained = first_difference(_trained_part(run.recipe.cfg), _trained_part(loaded))
     if trained is not None:
         raise RuntimeError(f"{path}: the tuned recipe would not train the run's experts ({trained})")

@@ -34,6 +34,7 @@ from typing import Any
 from ccdp.config.seeds import derive
 from ccdp.errors import CCDPError
 from ccdp.evaluate.metrics import wilson_interval
+from ccdp.evaluate.rollout import evaluate
 from ccdp.evaluate.settings import with_sampling_overrides
 from ccdp.runs.loading import TrainedRun, load_run
 from ccdp.tune.space import Param, current_value, default_space, override, read_space_file, parse_space
@@ -89,13 +90,18 @@ def hand_set(run: TrainedRun, params: list[Param]) -> dict[str, Any] | None:
     return values
 
 
+def check_split(split: str) -> None:
+    """Refuse any split but val: the test split is for the number reported after tuning."""
+    if split not in SPLITS:
+        raise CCDPError(f"--split: ccdp tune chooses settings on the val split only, got {split!r} (the test split "
+                        "is for the number reported after tuning)")
+
+
 def tune(run_path: str | Path, out: str | Path, *, trials: int, episodes: int, split: str = "val",
          space_file: str | Path | None = None, rungs: int = 4, seed: int = 0, workers: int = 1,
          echo=print) -> dict:
     """Search the sampling side of the run at ``run_path`` (module docstring); returns ``best.json``'s content."""
-    if split not in SPLITS:
-        raise CCDPError(f"--split: ccdp tune chooses settings on the val split only, got {split!r} (the test split "
-                        "is for the number reported after tuning)")
+    check_split(split)
     if trials < 1 or episodes < 1 or rungs < 1:
         raise CCDPError("--trials, --episodes and --rungs must be >= 1")
     optuna = _optuna()
@@ -133,8 +139,6 @@ def tune(run_path: str | Path, out: str | Path, *, trials: int, episodes: int, s
                     trial.set_user_attr("episodes", done)
                     raise optuna.TrialPruned()
 
-        from ccdp.evaluate.rollout import evaluate
-
         result = evaluate(tuned, episodes, seed, batch_size=batch, progress=False, split=split, workers=workers,
                           after_batch=after_batch)
         trial.set_user_attr("seconds", time.perf_counter() - began)
@@ -156,7 +160,6 @@ def tune(run_path: str | Path, out: str | Path, *, trials: int, episodes: int, s
     from ccdp.tune.delta import write_tuned_recipe
 
     best["tuned_recipe"] = str(write_tuned_recipe(run, best["overrides"], out / "tuned.yaml", best))
-    write_json(best, out / "best.json")
     plot, best["importances"] = _importance_plot(study, optuna, out / "importance.png")
     write_json(best, out / "best.json")
     if plot:

@@ -27,4 +27,4 @@ quick:   # SiLU at quick size: a training step costs 0.55-0.8x Mish's on the CPU
   experts:
     prior: {activation: silu}
     state: {activation: silu}
-    recovery: {activation: silu, set_hidden: 64}   # half the fit's time of 128; val +1.7 [-2.6, +6.0] (history.md)
+    recovery: {activation: silu, set_hidden: 64}   # 0.52x 128's step (benchmarks/set_expert_cost.py); val +1.7 [-2.6, +6.0] (history.md)
