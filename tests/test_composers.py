@@ -279,6 +279,88 @@ def test_schedule_weight_follows_denoising_progress(experts):
     assert err.value.key == "terms[0].weight"
 
 
+def norm_gain_by_hand(base, guidance, ratio, floor, cap):
+    gain = ratio * base.flatten(1).norm(dim=1) / guidance.flatten(1).norm(dim=1)
+    return gain.clamp(min=floor, max=cap)
+
+
+@pytest.mark.parametrize("ratio,floor,cap", [(0.5, 0.0, 4.0), (2.0, 1.0, 3.0), (0.01, 0.0, 1.0)])
+def test_adaptive_norm_weight_equals_hand_computation(experts, ratio, floor, cap):
+    td = make_td(n_failures=3)
+    weight = {"adaptive": "norm", "weight": 1.5, "ratio": ratio, "floor": floor, "cap": cap}
+    graph = {"base": "prior", "terms": [{"expert": "recovery", "foreach": "failures", "weight": weight}]}
+    base = eps_of(experts["prior"], td)
+    diff = sum(eps_of(experts["recovery"], td, td[keys.FAILURE_FEATURES][:, i]) - base for i in range(3))
+    w = 1.5 * norm_gain_by_hand(base, 1.5 * diff, ratio, floor, cap)
+    torch.testing.assert_close(compose(graph, experts).eps_from(td), base + w[:, None, None] * diff,
+                               atol=1e-5, rtol=0)
+    # each element's step along the term is ratio x |eps_base| long wherever the gain is not clamped
+    step = (w[:, None, None] * diff).flatten(1).norm(dim=1)
+    inside = (norm_gain_by_hand(base, 1.5 * diff, ratio, 0.0, math.inf) - w / 1.5).abs() < 1e-6
+    torch.testing.assert_close(step[inside], ratio * base.flatten(1).norm(dim=1)[inside], atol=1e-5, rtol=1e-5)
+
+
+def test_adaptive_weight_keeps_its_inner_after_failure_switch(experts):
+    mask = torch.tensor([[0, 0], [1, 0], [0, 0], [0, 1], [1, 1]], dtype=torch.bool)
+    td = make_td(n_failures=2, mask=mask)
+    weight = {"adaptive": "norm", "weight": {"value": 0.0, "after_failure": 1.0}, "ratio": 0.3, "cap": 5.0}
+    composed = compose({"base": "prior", "terms": [{"expert": "state", "weight": weight}]}, experts)
+    assert keys.FAILURE_MASK in composed.in_keys
+    base = eps_of(experts["prior"], td)
+    diff = eps_of(experts["state"], td) - base
+    inner = torch.tensor([0.0, 1.0, 0.0, 1.0, 1.0])
+    w = inner * norm_gain_by_hand(base, diff, 0.3, 0.0, 5.0)
+    torch.testing.assert_close(composed.eps_from(td), base + w[:, None, None] * diff, atol=1e-5, rtol=0)
+    assert "norm[w(0.0→1.0)](ratio=0.3, cap=5.0)" in composed.formula()
+    # adaptive: norm beside value / after_failure is the same weight (what --set ...weight.adaptive=norm makes)
+    beside = {"adaptive": "norm", "value": 0.0, "after_failure": 1.0, "ratio": 0.3, "cap": 5.0}
+    composed = compose({"base": "prior", "terms": [{"expert": "state", "weight": beside}]}, experts)
+    torch.testing.assert_close(composed.eps_from(td), base + w[:, None, None] * diff, atol=1e-5, rtol=0)
+
+
+def test_adaptive_weight_with_nothing_to_steer_keeps_the_base(experts):
+    td = make_td(n_failures=2, mask=torch.zeros(B, 2, dtype=torch.bool))
+    weight = {"adaptive": "norm", "ratio": 1.0, "floor": 1.0, "cap": 8.0}
+    graph = {"base": "prior", "terms": [{"expert": "recovery", "foreach": "failures", "weight": weight}]}
+    out = compose(graph, experts).eps_from(td)
+    assert torch.isfinite(out).all()
+    torch.testing.assert_close(out, eps_of(experts["prior"], td), atol=0, rtol=0)
+
+
+def test_a_registered_adaptive_scheme_is_composed(experts):
+    from ccdp.composers import register_adaptive_weight, registered_adaptive_weights
+
+    @register_adaptive_weight("half_where_far")
+    def half_where_far(base, guidance, limit: float = 1.0):
+        return torch.where(guidance.flatten(1).norm(dim=1) > limit, 0.5, 1.0)
+
+    assert "half_where_far" in registered_adaptive_weights()
+    td = make_td()
+    graph = {"base": "prior", "terms": [{"expert": "state", "weight": {"adaptive": "half_where_far", "weight": 2.0,
+                                                                        "limit": 3.0}}]}
+    base = eps_of(experts["prior"], td)
+    diff = eps_of(experts["state"], td) - base
+    w = 2.0 * torch.where((2.0 * diff).flatten(1).norm(dim=1) > 3.0, 0.5, 1.0)
+    torch.testing.assert_close(compose(graph, experts).eps_from(td), base + w[:, None, None] * diff, atol=1e-6, rtol=0)
+
+
+@pytest.mark.parametrize("weight,key,message", [
+    ({"adaptive": "superdiff"}, "terms[0].weight.adaptive", "unknown adaptive weight 'superdiff' (known: "),
+    ({"adaptive": "norm", "gain": 2.0}, "terms[0].weight.gain", "takes weight, ratio, floor, cap"),
+    ({"adaptive": "norm", "ratio": -1.0}, "terms[0].weight.ratio", "must be >= 0"),
+    ({"adaptive": "norm", "floor": 5.0}, "terms[0].weight.floor", "above cap (4.0)"),
+    ({"adaptive": "norm", "cap": "big"}, "terms[0].weight.cap", "expected a number"),
+    ({"adaptive": "norm", "weight": {"adaptive": "norm"}}, "terms[0].weight.weight", "cannot itself be adaptive"),
+    ({"adaptive": "norm", "weight": {"value": 1.0}}, "terms[0].weight.weight", "missing 'after_failure'"),
+    ({"adaptive": "norm", "weight": 1.0, "value": 1.0}, "terms[0].weight.weight", "not both"),
+])
+def test_bad_adaptive_weight_names_its_key(experts, weight, key, message):
+    with pytest.raises(RecipeError) as err:
+        compose({"base": "prior", "terms": [{"expert": "state", "weight": weight}]}, experts)
+    assert err.value.key == key
+    assert message in str(err.value)
+
+
 def test_not_flips_the_sign_and_warns(experts):
     td = make_td()
     base = eps_of(experts["prior"], td)
@@ -538,3 +620,45 @@ def test_composed_module_reports_the_weighted_sum_of_squared_eps():
         expected_q = gamma_prior * sq(e_prior)[b] + 0.7 * sq(e_state)[b] + sum(1.5 * sq(e)[0] for e in e_rec)
         assert torch.allclose(out[keys.EPS][b], expected_eps, atol=1e-5)
         assert torch.allclose(out[keys.EPS_MIX_SQNORM][b], expected_q, atol=1e-4)
+
+
+# --------------------------------------------------------------------------- exact-score experts
+
+
+def test_mixture_experts_compose_to_the_oracle_sum():
+    from ccdp.diffusion import NoiseSchedule
+    from ccdp.diffusion.exact import ComposedMixtureEps, MixtureExpert
+
+    schedule = NoiseSchedule.cosine(100)
+    means = torch.tensor([[0.5, 0.5], [-0.5, 0.5], [-0.5, -0.5], [0.5, -0.5]], dtype=torch.float64)
+    uniform = torch.full((4,), 0.25, dtype=torch.float64)
+    prior = MixtureExpert(schedule, means, 0.1, weights=uniform, name="prior")
+    recovery = MixtureExpert(schedule, means, 0.1, failure_keep=0.025, name="recovery")
+    gen = torch.Generator().manual_seed(0)
+    td = TensorDict({keys.NOISY_ACTION: torch.randn(6, 1, 2, generator=gen),
+                     keys.TIMESTEP: torch.randint(0, 100, (6,), generator=gen),
+                     keys.FAILURES: {"features": means[:2].float().expand(6, -1, -1).clone(),
+                                     "mask": torch.ones(6, 2, dtype=torch.bool)}}, batch_size=[6])
+    graph = {"base": "prior", "terms": [{"expert": "recovery", "foreach": "failures", "weight": 0.7}]}
+    composed = compose(graph, {"prior": prior, "recovery": recovery}).eps_from(td)
+    rec = [torch.tensor([0.025 if m == i else 0.325 for m in range(4)], dtype=torch.float64) for i in range(2)]
+    oracle = ComposedMixtureEps([(1 - 2 * 0.7, uniform)] + [(0.7, r) for r in rec], schedule, means, 0.1)
+    torch.testing.assert_close(composed, oracle(td.clone())[keys.EPS], atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match="not both"):
+        MixtureExpert(schedule, means, 0.1, weights=uniform, failure_keep=0.1)
+
+
+def test_adaptive_norm_weight_lands_nearer_the_exact_product_than_the_fixed_one():
+    """benchmarks/studies/adaptive_weights.py's setting, 1 000 samples: the recipe's fixed weight 1 leaves the
+    remaining mode under-sampled (total variation about 0.17 from the exact product's mode shares); the norm
+    weight at ratio 1, cap 8 lands within about 0.03 of it, at the same ε calls."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "benchmarks" / "studies" / "adaptive_weights.py"
+    spec = importlib.util.spec_from_file_location("adaptive_weights", path)
+    study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(study)
+    tv = {name: study.distance(weight, {"type": "ddpm"}, scenes=1000)[1]
+          for name, weight in (("fixed", 1.0), ("norm", {"adaptive": "norm", "ratio": 1.0, "cap": 8.0}))}
+    assert tv["fixed"] > 0.12 and tv["norm"] < 0.06, tv

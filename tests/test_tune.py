@@ -46,6 +46,11 @@ def test_default_space_of_a_ccdp_graph(study):
     assert keys == ["graph.terms[0].weight", "graph.terms[1].weight.after_failure", "failures.delta_z"]
     weight = default_space(cfg)[1]
     assert (weight.low, weight.high, weight.log) == (0.25, 4.0, True)
+    adaptive = {"graph": {"base": "prior", "terms": [{"expert": "recovery", "weight": {
+        "adaptive": "norm", "value": 0.0, "after_failure": 1.0, "ratio": 0.5, "cap": 8.0}}]}}
+    assert [(p.key, p.low, p.high) for p in default_space(adaptive)] == [
+        ("graph.terms[0].weight.after_failure", 0.25, 4.0), ("graph.terms[0].weight.ratio", 0.125, 2.0),
+        ("graph.terms[0].weight.cap", 2.0, 32.0)]
     with pytest.raises(CCDPError, match="no weighted term"):
         default_space({"graph": "policy", "failures": {"delta_z": 0.3}})
 
@@ -121,6 +126,21 @@ def test_a_space_file_is_searched(study, tmp_path):
     assert rows[0]["hand_set"] == "False"  # the hand-set weight 1.0 is not among the choices: no hand-set trial
 
 
+def test_an_adaptive_weight_is_searched(study, tmp_path):
+    run, _ = study
+    space = tmp_path / "space.yaml"  # ratio and cap are only keys of the weight once adaptive: norm is set
+    space.write_text("graph.terms[1].weight.adaptive: {choice: [norm]}\n"
+                     "graph.terms[1].weight.ratio: {float: [0.25, 4.0], log: true}\n"
+                     "graph.terms[1].weight.cap: {float: [1.0, 8.0]}\n")
+    out = tmp_path / "adaptive"
+    assert main(["tune", str(run), "--out", str(out), "--trials", "2", "--episodes", "2", "--space", str(space)]) == 0
+    rows = read_trials(out)
+    assert {r["graph.terms[1].weight.adaptive"] for r in rows} == {"norm"}
+    assert all(0.25 <= float(r["graph.terms[1].weight.ratio"]) <= 4.0 for r in rows)
+    tuned = load_recipe(out / "tuned.yaml").cfg["graph"]["terms"][1]["weight"]
+    assert tuned["adaptive"] == "norm" and tuned["after_failure"] == 1.0 and 1.0 <= tuned["cap"] <= 8.0
+
+
 def one_error(capsys, argv):
     capsys.readouterr()
     status = main(argv)
@@ -137,6 +157,8 @@ def one_error(capsys, argv):
     ("failures.delta_z: [0.1, 0.2]", ["tune.failures.delta_z", "must be one of"]),
     ("sampler.steps: {choice: [8, 16]}", ["sampler.steps = 8", "not a setting the run accepts", "ddpm"]),
     ("candidates.count: {int: [0, 4]}", ["candidates.count = 0", "must be >= 1"]),
+    ("graph.terms[1].weight.adaptive: {choice: [norm]}\ngraph.terms[1].weight.cap: {float: [-1.0, 4.0]}",
+     ["graph.terms[1].weight.cap = -1.0", "must be >= 0"]),
     ("failures.delta_z: {float: [0.1, 0.2]", ["space.yaml", "not a YAML search space"]),
 ])
 def test_a_bad_space_is_refused_in_one_line(study, tmp_path, capsys, space, words):

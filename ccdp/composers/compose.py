@@ -118,7 +118,7 @@ class _GraphEps(nn.Module):
                 diff_q = _keep(q - base_q, finite)
             else:
                 diff, diff_q = self.foreach_diff(term, scope, base, base_q)
-            factor = self.factor(term, scope)
+            factor = self.factor(term, scope, base, diff)
             out, out_q = out + _times(diff, factor), out_q + _times(diff_q, factor)
         return out, out_q
 
@@ -152,12 +152,14 @@ class _GraphEps(nn.Module):
             total, total_q = _times(total, 1.0 / count), total_q / count
         return total, total_q
 
-    def factor(self, term: Term, scope: Scope) -> float | torch.Tensor:
-        """s·w: a number, or [B] where the weight varies per batch element."""
+    def factor(self, term: Term, scope: Scope, base: torch.Tensor, diff: torch.Tensor) -> float | torch.Tensor:
+        """s·w: a number, or [B] where the weight varies per batch element (an adaptive weight reads ε_base and
+        the term's difference ``diff``)."""
         if isinstance(term.weight, ConstantWeight):
             return term.sign * term.weight.weight
         has_failure = self.has_failure(scope) if term.weight.needs_failures else None
-        weight = term.weight.value(WeightContext(scope.get(TIMESTEP), has_failure, self.num_train_steps))
+        eps = (base, diff) if term.weight.needs_eps else (None, None)
+        weight = term.weight.value(WeightContext(scope.get(TIMESTEP), has_failure, self.num_train_steps, *eps))
         return term.sign * weight
 
     def has_failure(self, scope: Scope) -> torch.Tensor | None:

@@ -7,6 +7,7 @@ Grammar::
               weight: weight = 1.0,  op: and | not = and,  foreach: SET (optional),
               reduce: sum | mean = sum
     weight := number | {value: number, after_failure: number} | {schedule: NAME, ...}
+              | {adaptive: NAME, weight: weight, ...}
 
 and ε(node) = ε(base) + Σ_terms s·w·(ε(term) − ε(base)), s = +1 (and) or −1 (not).
 A ``foreach: failures`` term sums (or averages) the term over the recorded

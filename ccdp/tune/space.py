@@ -166,8 +166,8 @@ def read_space_file(path: str | Path) -> list[Param]:
 def default_space(cfg: Mapping) -> list[Param]:
     """The space searched when neither ``--space`` nor the recipe gives one, from a CCDP graph's recipe ``cfg``:
 
-    - each term's weight (a number, or the ``value`` / ``after_failure`` of a ``{value, after_failure}`` weight)
-      that is set above 0, over [w / 4, 4 w], log-uniform;
+    - each term's weight (a number, or the ``value`` / ``after_failure`` of a ``{value, after_failure}`` weight,
+      and the ``ratio`` / ``cap`` of an adaptive one) that is set above 0, over [w / 4, 4 w], log-uniform;
     - ``failures.delta_z``, over [δ_z / 4, 4 δ_z] (capped at 4, the largest squared distance in [-1, 1]²);
     - ``candidates.count`` over {2, 4, 8, 16}, when the recipe draws candidates;
     - ``sampler.steps`` over {8, 16, 32}, when its sampler takes a step count (DPM-Solver++, DDIM, Euler, Heun).
@@ -184,7 +184,8 @@ def default_space(cfg: Mapping) -> list[Param]:
         if isinstance(weight, (int, float)) and not isinstance(weight, bool) and weight > 0:
             params.append(_around(f"graph.terms[{i}].weight", float(weight)))
         elif isinstance(weight, Mapping):
-            for part in ("value", "after_failure"):
+            parts = ("value", "after_failure", "ratio", "cap") if "adaptive" in weight else ("value", "after_failure")
+            for part in parts:
                 w = weight.get(part)
                 if isinstance(w, (int, float)) and not isinstance(w, bool) and w > 0:
                     params.append(_around(f"graph.terms[{i}].weight.{part}", float(w)))

@@ -67,13 +67,29 @@ def resolve_space(run: TrainedRun, space_file: str | Path | None) -> tuple[list[
 
 def check_space(run: TrainedRun, params: list[Param]) -> None:
     """Every end of every range and every choice must give a recipe the run accepts (a :class:`CCDPError` naming
-    the key and the value otherwise), so that a bad space is refused before the first trial."""
-    for p in params:
-        values = p.choices if p.kind == "choice" else (p.low, p.high)
-        for value in values:
-            value = int(value) if p.kind == "int" else value
+    the key and the value otherwise), so that a bad space is refused before the first trial.
+
+    Each is checked with the other keys at their first values (a range's low end, a list's first choice), so
+    keys that only make sense together (``weight.adaptive`` and its ``weight.ratio``) are checked together."""
+    ends = {p.key: [int(v) if p.kind == "int" else v for v in (p.choices if p.kind == "choice" else (p.low, p.high))]
+            for p in params}
+    firsts = {key: override(key, values[0]) for key, values in ends.items()}
+    try:
+        with_sampling_overrides(run, list(firsts.values()))
+    except CCDPError as error:  # name the key whose first value fails alone, else the first values together
+        for key, value in ends.items():
             try:
-                with_sampling_overrides(run, [override(p.key, value)])
+                with_sampling_overrides(run, [firsts[key]])
+            except CCDPError:
+                raise CCDPError(f"search space: {key} = {value[0]!r} is not a setting the run accepts: "
+                                f"{error}") from None
+        raise CCDPError(f"search space: its first values together ({' '.join(firsts.values())}) are not a "
+                        f"setting the run accepts: {error}") from None
+    for p in params:
+        others = [firsts[q.key] for q in params if q.key != p.key]
+        for value in ends[p.key]:
+            try:
+                with_sampling_overrides(run, [*others, override(p.key, value)])
             except CCDPError as error:
                 raise CCDPError(f"search space: {p.key} = {value!r} is not a setting the run accepts: "
                                 f"{error}") from None
