@@ -108,6 +108,46 @@ def test_pooling_over_filled_slots_equals_the_dense_form_and_its_gradients():
         torch.testing.assert_close(g_fast, g_dense)
 
 
+def set_unet(**extra):
+    torch.manual_seed(0)
+    return build_expert({"type": "set_unet", "conditions": ["failure_set", "observation"], "down_dims": [8, 16],
+                         "kernel_size": 3, "set_hidden": 8, **extra}, action_shape=(4, D), condition_shapes=SHAPES)
+
+
+def unet_inputs(batch=5):
+    members, mask, obs, _, t = inputs(batch)
+    return members, mask, obs, torch.randn(batch, 4, D, generator=torch.Generator().manual_seed(2)), t
+
+
+def test_set_unet_is_permutation_invariant_and_ignores_empty_slots():
+    from ccdp.experts.unet import UNetDenoiser
+
+    expert = set_unet(offset=False)
+    assert isinstance(expert.core.net.trunk, UNetDenoiser)
+    members, mask, obs, a, t = unet_inputs()
+    out = call(expert, members, mask, obs, a, t)
+    assert out.shape == a.shape and torch.isfinite(out).all()
+    perm = torch.tensor([2, 0, 1, 3])  # the mean pools in another order: equal up to float rounding
+    torch.testing.assert_close(out, call(expert, members[:, perm], mask[:, perm], obs, a, t), atol=1e-4, rtol=1e-4)
+    garbage = members.clone()
+    garbage[:, 3] = 1e3
+    torch.testing.assert_close(out, call(expert, garbage, mask, obs, a, t))
+    assert not torch.allclose(out, call(expert, members, torch.zeros_like(mask), obs, a, t))
+
+
+def test_set_unet_zero_init_starts_at_zero_and_bad_keys_are_refused():
+    from ccdp.errors import RecipeError
+
+    members, mask, obs, a, t = unet_inputs()
+    assert (call(set_unet(offset=False, zero_init=True), members, mask, obs, a, t) == 0).all()
+    with pytest.raises(RecipeError, match="hidden") as err:
+        set_unet(hidden=[16])  # an MLP key
+    assert err.value.key == "hidden"
+    with pytest.raises(RecipeError, match="does not divide") as err:
+        set_unet(n_groups=3)
+    assert err.value.key == "n_groups"
+
+
 def test_set_expert_conditions_must_start_with_the_failure_set():
     from ccdp.errors import RecipeError
 

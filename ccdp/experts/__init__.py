@@ -1,7 +1,7 @@
 """Experts: conditional denoisers ε_θ(a^k, k, c) as TensorDict modules.
 
-Built-in types (``type:`` in a recipe): ``mlp``, ``unet`` and ``set_mlp`` (a set-conditioned recovery
-expert, :mod:`ccdp.experts.set_recovery`). User code adds
+Built-in types (``type:`` in a recipe): ``mlp``, ``unet``, and ``set_mlp`` / ``set_unet`` (set-conditioned
+recovery experts with an MLP or a temporal-UNet trunk, :mod:`ccdp.experts.set_recovery`). User code adds
 more with :func:`register_expert`.
 """
 

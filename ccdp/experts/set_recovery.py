@@ -37,6 +37,7 @@ from ccdp.experts.embeddings import ACTIVATIONS, TimeEmbedding
 from ccdp.experts.mlp import MLPDenoiser, set_offset_map
 from ccdp.experts.normalizer import Normalizer
 from ccdp.experts.registry import register_expert
+from ccdp.experts.unet import UNetDenoiser, unet_options
 
 SET, MASK = "failure_set", "failure_set_mask"
 DEFAULT_SET_HIDDEN = 128  # φ's width when a recipe gives no set_hidden
@@ -72,12 +73,13 @@ class SetDenoiser(nn.Module):
 
     Args:
         action_shape: ``(L, D)``; slots: N_max; element_dim: d_z; other_dims: widths of further conditions.
-        hidden: the MLP trunk's layers; set_hidden: φ's width; offset: encode a^k − z_i (needs d_z = L·D).
+        hidden: the MLP trunk's layers; set_hidden: φ's width; offset: encode a^k − z_i (needs d_z = L·D);
+        unet: the options of a temporal UNet trunk (``down_dims``, ``kernel_size``, ``n_groups``) instead of the MLP.
     """
 
     def __init__(self, action_shape, slots: int, element_dim: int, other_dims=(), hidden=(256, 256, 256),
                  set_hidden: int = DEFAULT_SET_HIDDEN, time_embed: int = 64, activation: str = "mish", offset: bool = True,
-                 zero_init: bool = False):
+                 zero_init: bool = False, unet: dict | None = None):
         super().__init__()
         self.action_shape = tuple(action_shape)
         self.slots, self.element_dim = int(slots), int(element_dim)
@@ -91,8 +93,13 @@ class SetDenoiser(nn.Module):
         act = ACTIVATIONS[activation]
         self.phi = nn.Sequential(nn.Linear(element_in, set_hidden), act(), nn.Linear(set_hidden, set_hidden), act(),
                                  nn.Linear(set_hidden, set_hidden))
-        self.trunk = MLPDenoiser(action_shape, [2 * set_hidden + 1, *other_dims], hidden=hidden,
-                                 time_embed=time_embed, activation=activation, zero_init=zero_init)
+        trunk_conditions = [2 * set_hidden + 1, *other_dims]
+        if unet is None:
+            self.trunk = MLPDenoiser(action_shape, trunk_conditions, hidden=hidden, time_embed=time_embed,
+                                     activation=activation, zero_init=zero_init)
+        else:  # a temporal UNet over the chunk, the pooled code in its FiLM context
+            self.trunk = UNetDenoiser(action_shape, trunk_conditions, time_embed=time_embed, activation=activation,
+                                      zero_init=zero_init, **unet)
 
     def set_offset_space(self, condition_normalizer, action_normalizer) -> None:
         """Map z from the set's element range to the action normalizer's (repeated per waypoint)."""
@@ -141,12 +148,29 @@ def build_set_mlp(spec: dict, action_shape: tuple, condition_shapes: dict) -> Ex
     ``offset`` (true when the key feature is the action chunk), ``zero_init`` (false; with ``residual``)."""
     check_spec_keys(spec, ("hidden", "set_hidden", "time_embed", "activation", "offset", "zero_init"),
                     kind="expert type 'set_mlp'")
+    return _build_set_expert(spec, action_shape, condition_shapes, "set_mlp",
+                             hidden=spec_int_list(spec, "hidden", (256, 256, 256)))
+
+
+@register_expert("set_unet")
+def build_set_unet(spec: dict, action_shape: tuple, condition_shapes: dict) -> Expert:
+    """``set_mlp``'s set encoder with a temporal UNet trunk (:mod:`ccdp.experts.unet`) instead of the MLP: the
+    chunk is a signal over its waypoints, so neighbouring waypoints cannot be set apart, which an MLP trained
+    briefly does (object packing's releases between two baskets). Recipe keys: ``conditions``, ``set_hidden``,
+    ``time_embed``, ``activation``, ``offset``, ``zero_init`` as ``set_mlp``; ``down_dims`` ([64, 128]),
+    ``kernel_size`` (5), ``n_groups`` (8) as ``unet``."""
+    check_spec_keys(spec, ("down_dims", "kernel_size", "n_groups", "set_hidden", "time_embed", "activation",
+                           "offset", "zero_init"), kind="expert type 'set_unet'")
+    return _build_set_expert(spec, action_shape, condition_shapes, "set_unet", unet=unet_options(spec))
+
+
+def _build_set_expert(spec: dict, action_shape: tuple, condition_shapes: dict, kind: str, **trunk) -> Expert:
     conditions = [str(c) for c in spec.get("conditions") or []]
     if not conditions or conditions[0] != SET or MASK in conditions:
-        raise RecipeError(f"a set_mlp expert's conditions start with {SET!r} (the failure memory; its mask is "
+        raise RecipeError(f"a {kind} expert's conditions start with {SET!r} (the failure memory; its mask is "
                           f"added), got {conditions}", key="conditions")
     if spec.get("condition_dropout") or spec.get("nullable"):
-        raise RecipeError("a set_mlp expert takes no null conditions (an empty set is its 'no failure')",
+        raise RecipeError(f"a {kind} expert takes no null conditions (an empty set is its 'no failure')",
                           key="condition_dropout")
     slots = int(condition_shapes[MASK][0])
     element_dim = math.prod(condition_shapes[SET]) // slots
@@ -159,11 +183,10 @@ def build_set_mlp(spec: dict, action_shape: tuple, condition_shapes: dict) -> Ex
                           f"memory holds {element_dim}", key="offset")
     others = conditions[1:]
     net = SetDenoiser(action_shape, slots, element_dim, [math.prod(condition_shapes[c]) for c in others],
-                      hidden=spec_int_list(spec, "hidden", (256, 256, 256)),
                       set_hidden=spec_int(spec, "set_hidden", DEFAULT_SET_HIDDEN),
                       time_embed=spec_int(spec, "time_embed", 64),
                       activation=spec_choice(spec, "activation", "mish", ACTIVATIONS), offset=offset,
-                      zero_init=spec_bool(spec, "zero_init", False))
+                      zero_init=spec_bool(spec, "zero_init", False), **trunk)
     expert = Expert(net, [SET, MASK, *others], condition_shapes=condition_shapes, nullable=False,
                     action_shape=action_shape)
     expert.core.normalizers[SET] = SetNormalizer(slots, element_dim)

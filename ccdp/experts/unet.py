@@ -75,6 +75,7 @@ class UNetDenoiser(nn.Module):
         n_groups: GroupNorm groups (8); must divide every entry of ``down_dims``.
         time_embed: width of the time embedding (64).
         activation: ``mish`` (Chi et al.) or ``silu``, in every conv block and the time embedding.
+        zero_init: start the output convolution at zero (ε = 0 before training).
     """
 
     def __init__(
@@ -86,6 +87,7 @@ class UNetDenoiser(nn.Module):
         n_groups: int = 8,
         time_embed: int = 64,
         activation: str = "mish",
+        zero_init: bool = False,
     ):
         super().__init__()
         self.action_shape = tuple(action_shape)
@@ -109,6 +111,9 @@ class UNetDenoiser(nn.Module):
         first = down_dims[0]
         self.final = nn.Sequential(ConvBlock(first, first, kernel_size, n_groups, activation),
                                    nn.Conv1d(first, action_dim, 1))
+        if zero_init:  # ε = 0 before training (a residual expert starts as its frozen base)
+            nn.init.zeros_(self.final[-1].weight)
+            nn.init.zeros_(self.final[-1].bias)
 
     def forward(self, noisy_action: torch.Tensor, t: torch.Tensor, *conditions: torch.Tensor) -> torch.Tensor:
         length = noisy_action.shape[1]
@@ -131,14 +136,9 @@ class UNetDenoiser(nn.Module):
         return x[..., :length].transpose(1, 2).contiguous()
 
 
-@register_expert("unet")
-def build_unet(spec: dict, action_shape: tuple, condition_shapes: dict) -> Expert:
-    """Recipe keys: ``down_dims`` ([64, 128]), ``kernel_size`` (5, odd), ``n_groups`` (8), ``time_embed`` (64),
-    ``activation`` (mish | silu)."""
-    check_spec_keys(spec, ("down_dims", "kernel_size", "n_groups", "time_embed", "activation"),
-                    kind="expert type 'unet'")
-    conditions = spec_conditions(spec, condition_shapes)
-    nullable = spec_nullable(spec)
+def unet_options(spec: dict) -> dict:
+    """The UNet's own recipe keys, checked: ``down_dims`` ([64, 128]), ``kernel_size`` (5, odd), ``n_groups``
+    (8, dividing every level's channels)."""
     down_dims = spec_int_list(spec, "down_dims", (64, 128))
     kernel_size = spec_int(spec, "kernel_size", 5)
     if kernel_size % 2 == 0:
@@ -149,14 +149,23 @@ def build_unet(spec: dict, action_shape: tuple, condition_shapes: dict) -> Exper
             raise RecipeError(
                 f"n_groups {n_groups} does not divide down_dims[{i}] = {channels} (GroupNorm)", key="n_groups"
             )
+    return {"down_dims": down_dims, "kernel_size": kernel_size, "n_groups": n_groups}
+
+
+@register_expert("unet")
+def build_unet(spec: dict, action_shape: tuple, condition_shapes: dict) -> Expert:
+    """Recipe keys: ``down_dims`` ([64, 128]), ``kernel_size`` (5, odd), ``n_groups`` (8), ``time_embed`` (64),
+    ``activation`` (mish | silu)."""
+    check_spec_keys(spec, ("down_dims", "kernel_size", "n_groups", "time_embed", "activation"),
+                    kind="expert type 'unet'")
+    conditions = spec_conditions(spec, condition_shapes)
+    nullable = spec_nullable(spec)
     net = UNetDenoiser(
         action_shape,
         net_condition_dims(conditions, condition_shapes, nullable),
-        down_dims=down_dims,
-        kernel_size=kernel_size,
-        n_groups=n_groups,
         time_embed=spec_int(spec, "time_embed", 64),
         activation=spec_choice(spec, "activation", "mish", ACTIVATIONS),
+        **unet_options(spec),
     )
     return Expert(
         net, conditions, condition_shapes=condition_shapes, nullable=nullable, action_shape=action_shape

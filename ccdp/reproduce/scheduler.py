@@ -17,19 +17,19 @@ def default_jobs() -> int:
 def training_work(job: Job) -> float:
     """A rough size of a run's training, to start the largest tasks first: Σ over its networks of optimizer
     steps × batch size × Σ_l hidden_l · hidden_{l+1} (the hidden layers' multiply-adds), plus, for a
-    ``set_mlp`` expert, its φ's two set_hidden² layers on the (set_size + 1) / 2 slots a synthesized set fills
-    on average (quick BP: 3× its trunk), and for a ``unet`` its convolutions (:func:`_unet_width`). Evaluation and synthesis are left out, so it only orders tasks whose
+    ``set_mlp`` or ``set_unet`` expert, its φ's two set_hidden² layers on the (set_size + 1) / 2 slots a synthesized set fills
+    on average (quick BP: 3× its trunk), and for a ``unet`` (or ``set_unet``'s trunk) its convolutions (:func:`_unet_width`). Evaluation and synthesis are left out, so it only orders tasks whose
     trainings differ a lot."""
     plan, work = job.recipe.plan, 0.0
     for net in plan.networks.values():
         spec, batch = net.spec, int(net.train["batch_size"])
         steps = net.steps(plan.demos.episodes)  # rows ≈ episodes: an order of magnitude is enough here
-        if spec.get("type") == "unet":
-            work += float(steps) * batch * _unet_width(spec, plan.recipe.horizon.predict)
-            continue
-        hidden = [int(h) for h in spec.get("hidden", [256])]
-        width = sum(a * b for a, b in zip(hidden, hidden[1:])) or hidden[0] ** 2
-        if spec.get("type") == "set_mlp":
+        if spec.get("type") in ("unet", "set_unet"):
+            width = _unet_width(spec, plan.recipe.horizon.predict)
+        else:
+            hidden = [int(h) for h in spec.get("hidden", [256])]
+            width = sum(a * b for a, b in zip(hidden, hidden[1:])) or hidden[0] ** 2
+        if spec.get("type") in ("set_mlp", "set_unet"):
             filled = (int((spec.get("data") or {}).get("set_size", 1)) + 1) / 2
             width += filled * 2 * int(spec.get("set_hidden", DEFAULT_SET_HIDDEN)) ** 2
         work += float(steps) * batch * width
