@@ -24,8 +24,21 @@ graph:
     - {expert: state, weight: 1.0}
     - {expert: recovery, weight: {value: 0.0, after_failure: 1.0}}   # one term, once something failed
 failures: {feature: final_state, delta_z: 0.3, max_failures: 8}
-quick:   # the prior and state experts as small temporal UNets, as every OP expert at quick size (dp.yaml)
+quick:   # every expert a small temporal UNet at quick size, as every OP expert (dp.yaml)
   experts:
     prior: {type: unet, conditions: [], down_dims: [32, 64], kernel_size: 3, activation: silu}
     state: {type: unet, conditions: [observation], down_dims: [32, 64], kernel_size: 3, activation: silu}
-    recovery: {activation: silu}
+    recovery:   # the set encoder with a temporal UNet trunk: the MLP's releases between two baskets go (val, three
+                # training seeds: +7.7 [+2.3, +13.0] points; docs/results/history.md), at 1 500 steps for the time
+      type: set_unet
+      conditions: [failure_set]
+      down_dims: [32, 64]
+      kernel_size: 3
+      activation: silu
+      set_hidden: 64
+      residual: prior
+      zero_init: true
+      train: {steps: 1500}
+      data: {source: recovery, feature: final_state, delta_z: 0.3, delta_x: 0.05,
+             states: 100, actions_per_state: 50, w_s: 0.8, state_noise: 0.01, set_size: 4, sets_per_state: 8,
+             sampler: {type: ddpm}}
