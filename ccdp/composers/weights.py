@@ -129,7 +129,7 @@ class WeightContext:
     timestep: torch.Tensor  # [B] long, training timestep k
     has_failure: torch.Tensor | None  # [B] bool, or None when the tensordict has no failures
     num_train_steps: int | None
-    base: torch.Tensor | None = None  # [B, ...] ε_base, for the weights that need_eps
+    base: torch.Tensor | None = None  # [B, ...] ε_base, for the weights that need it (needs_eps)
     diff: torch.Tensor | None = None  # [B, ...] ε_term − ε_base (summed over a foreach term's members)
 
 
