@@ -1,4 +1,4 @@
-"""The README's gymnasium adapter example, run as it stands: a user's GymTask on Meta-World's reach-v3."""
+"""The gymnasium adapter example of docs/gym_tasks.md (the README links it), run as it stands: a user's GymTask on Meta-World's reach-v3."""
 
 from __future__ import annotations
 
@@ -16,17 +16,17 @@ from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 from ccdp.tasks import ScriptedDemonstrator, make_env, registered_tasks  # noqa: E402
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+GUIDE = Path(__file__).resolve().parents[1] / "docs" / "gym_tasks.md"
 
 
-def readme_gym_block() -> str:
-    section = README.read_text().split("## Any gymnasium env as a task", 1)[1]
+def guide_gym_block() -> str:
+    section = GUIDE.read_text().split("# Any gymnasium env as a task", 1)[1]
     return re.search(r"```python\n(.*?)```", section, re.S).group(1)
 
 
-def test_the_readme_example_is_a_working_task():
+def test_the_guide_example_is_a_working_task():
     if "my_reach" not in registered_tasks():
-        exec(compile(readme_gym_block(), "README.md", "exec"), {"__name__": "readme_example"})
+        exec(compile(guide_gym_block(), "docs/gym_tasks.md", "exec"), {"__name__": "guide_example"})
     check_env_specs(make_env("my_reach", batch_size=2, seed=0))
     env = make_env("my_reach", batch_size=4, seed=0, split="demo")
     td = env.reset()
