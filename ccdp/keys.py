@@ -13,6 +13,7 @@ EPS_MIX_SQNORM = "eps_mix_sqnorm"  # Σ_i γ_i ‖ε_i‖² of ε̂ = Σ_i γ_i 
 # Environment / policy
 ACTION = "action"  # executed chunk [B, p, D] (env units)
 ACTION_CHUNK = "action_chunk"  # predicted chunk [B, L, D] (env units), written by the policy
+CHUNK_FEATURE = "chunk_feature"  # the learned key feature z = E(chunk) of the predicted chunk [B, d_z] (policy)
 OBSERVATION = "observation"  # x_t [B, d_x]
 HISTORY = "history"  # h_t^H flattened [B, H * (d_a + d_x)]
 REGION = "region"  # DP* region / mode label one-hot [B, R]

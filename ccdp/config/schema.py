@@ -15,6 +15,7 @@ from omegaconf import OmegaConf
 from ccdp.config.checks import (MAX_ATTEMPTS, MAX_BATCH, MAX_EPISODES, MAX_OPTIMIZER_STEPS, MAX_SAMPLES, MAX_STEPS,
                                 Check, boolean, choice, integer, integer_list, mapping, name, number, seed)
 from ccdp.errors import RecipeError
+from ccdp.experts.key_encoder import ENCODER_DEFAULTS
 
 
 FAILURE = "failure"  # the condition bound to each recorded failure's key feature z_i
@@ -45,7 +46,8 @@ SECTIONS: dict[str, dict[str, tuple[Any, Check]]] = {
                 "execute": (ABSENT, integer(1, MAX_STEPS))},
     "demos": {"episodes": (200, integer(1, MAX_EPISODES))},
     # delta_z here: the squared distance within which a new attempt counts as repeating a recorded failure
-    "failures": {"feature": ("action", name), "max_failures": (32, integer(1, MAX_SAMPLES)), "delta_z": (0.3, number(above=0))},
+    "failures": {"feature": ("action", name), "max_failures": (32, integer(1, MAX_SAMPLES)), "delta_z": (0.3, number(above=0)),
+                 "encoder": (ABSENT, mapping)},  # feature: learned's key encoder (ccdp/experts/key_encoder.py)
     # K chunks per scene, those repeating a failure dropped, one kept (ccdp/candidates.py)
     "candidates": {"count": (ABSENT, integer(1, MAX_SAMPLES)), "reject": (True, boolean),
                    "keep": ("first", choice("first", "likely", "farthest", "coherent")), "expert": (ABSENT, name),
@@ -57,6 +59,15 @@ SECTIONS: dict[str, dict[str, tuple[Any, Check]]] = {
              "batch_size": (100, integer(1, MAX_BATCH))},
     "selector": {"type": ("region", choice("region")), "regions": ("labels", choice("labels", "grid")),
                  "bins": ([4, 4], integer_list(1, MAX_SAMPLES)), "mode": ("uniform", choice("uniform", "frequency"))},
+}
+KEY_ENCODER = {  # failures.encoder: feature: learned's key encoder (ccdp/experts/key_encoder.py, its defaults)
+    "dim": (ENCODER_DEFAULTS["dim"], integer(1, 64)),
+    "hidden": (ENCODER_DEFAULTS["hidden"], integer(1, 4096)),
+    "steps": (ENCODER_DEFAULTS["steps"], integer(1, MAX_OPTIMIZER_STEPS)),
+    "batch_size": (ENCODER_DEFAULTS["batch_size"], integer(1, MAX_BATCH)),
+    "lr": (ENCODER_DEFAULTS["lr"], number(above=0)),
+    "noise": (ENCODER_DEFAULTS["noise"], number(0)),
+    "code_penalty": (ENCODER_DEFAULTS["code_penalty"], number(0)),
 }
 RECOVERY = {
     "feature": (ABSENT, name),  # default: failures.feature

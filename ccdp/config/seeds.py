@@ -12,6 +12,7 @@
   ``NAME/recovery``  the batches of its recovery phase (a network with a ``recovery`` source)
   ``NAME/recoveryI`` the synthesis of its I-th data source
   ``NAME/check`` the hole check of the trained recovery expert
+  ``key_encoder`` a learned key feature's encoder (``failures.feature: learned``), fitted before any network
   ============== =========================================================
 
   A fitting's validation loss draws from ``derive(batches, "validation")``, so the training stream is untouched.

@@ -18,10 +18,11 @@ from ccdp.errors import CCDPError, RecipeError
 from ccdp.config.retype import without_retyped
 
 from ccdp.config.schema import (FAILURE, FAILURE_SET, FAILURE_SET_CONDITION, FAILURE_SET_MASK,
-                                GRAPH_EXPERT, MODULE_PATTERN, OBSERVATION, REGION, REQUIRED_KEYS, SECTIONS,
+                                GRAPH_EXPERT, KEY_ENCODER, MODULE_PATTERN, OBSERVATION, REGION, REQUIRED_KEYS, SECTIONS,
                                 TOP_LEVEL_KEYS, TRAIN, Recipe, TaskDims, check_section)
 
 from ccdp.config.validate_experts import check_architectures, validate_experts
+from ccdp.tasks.key_features import LEARNED, key_feature_dim
 
 # ----------------------------------------------------------------- validation
 def validate(cfg: dict, source: str | None) -> Recipe:
@@ -45,7 +46,7 @@ def validate(cfg: dict, source: str | None) -> Recipe:
     out["seed"] = seed()(cfg.get("seed", 0), "seed")
     out["horizon"] = _horizon(cfg.get("horizon"), info)
     out["demos"] = check_section(cfg.get("demos"), SECTIONS["demos"], "demos")
-    out["failures"] = check_section(cfg.get("failures"), SECTIONS["failures"], "failures")
+    out["failures"] = _failures(cfg.get("failures"))
     out["selector"] = None if cfg.get("selector") is None else check_section(
         cfg["selector"], SECTIONS["selector"], "selector")
     dims = _task_dims(info, out)
@@ -155,6 +156,17 @@ def _horizon(spec: Any, info) -> dict:
     return {k: horizon[k] for k in ("history", "predict", "execute")}
 
 
+def _failures(spec: Any) -> dict:
+    """The ``failures`` section; ``encoder`` (the learned key feature's settings) only with ``feature: learned``."""
+    section = check_section(spec, SECTIONS["failures"], "failures")
+    if "encoder" in section:
+        if section["feature"] != LEARNED:
+            raise RecipeError(f"sets the learned key feature's encoder; failures.feature is {section['feature']!r} "
+                              f"(use feature: {LEARNED}, or drop encoder)", key="failures.encoder")
+        section["encoder"] = check_section(section["encoder"], KEY_ENCODER, "failures.encoder")
+    return section
+
+
 def _candidates(spec: Any, out: dict) -> dict:
     """The ``candidates`` section: a count, and a rejection whose key feature follows from the chunk alone."""
     section = check_section(spec, SECTIONS["candidates"], "candidates")
@@ -192,6 +204,7 @@ def _task_dims(info, out: dict) -> TaskDims:
     horizon = out["horizon"]
     conditions = dict(info.conditions(history=horizon["history"], predict=horizon["predict"]))
     key_features = dict(info.key_feature_dims(horizon["predict"]))
+    key_features[LEARNED] = key_feature_dim(info, horizon["predict"], {**out["failures"], "feature": LEARNED})
     selector = out["selector"]
     if selector is not None and (selector["regions"] == "grid" or info.num_modes):  # a DP* failure: its region
         key_features[REGION] = math.prod(selector["bins"]) if selector["regions"] == "grid" else info.num_modes
@@ -294,7 +307,8 @@ def _recovery_defaults(experts: dict[str, dict], graph: Any, failures: dict) -> 
 
 def _check_set_source(network: str, spec: dict, source: dict, failures: dict, key: str) -> None:
     """A set-conditioned expert (conditions start with ``failure_set``) learns from sets, ``set_size`` ≥ 1,
-    no larger than the memory (``failures.max_failures``), whose size the rows are padded to (``slots``)."""
+    no larger than the memory (``failures.max_failures``), whose size the rows are padded to (``slots``), and
+    smaller than a state's ``actions_per_state`` (the members are drawn among them, the answers are the rest)."""
     wants_sets = (spec.get("conditions") or [None])[0] == FAILURE_SET_CONDITION
     if "set_size" not in source:
         if wants_sets:
@@ -307,6 +321,10 @@ def _check_set_source(network: str, spec: dict, source: dict, failures: dict, ke
     if source["set_size"] > failures["max_failures"]:
         raise RecipeError(f"{source['set_size']} is more than the memory holds (failures.max_failures = "
                           f"{failures['max_failures']})", key=f"{key}.set_size")
+    if source["set_size"] >= source["actions_per_state"]:
+        raise RecipeError(f"{source['set_size']} leaves no action of a state's {source['actions_per_state']} "
+                          "(actions_per_state) to answer the set with: give set_size < actions_per_state",
+                          key=f"{key}.set_size")
     source.setdefault("sets_per_state", 8)
     source["slots"] = failures["max_failures"]
 

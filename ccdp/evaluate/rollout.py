@@ -51,6 +51,7 @@ from ccdp.runs.loading import TrainedRun, load_run
 from ccdp.runs.normalizers import normalized_feature
 from ccdp.tasks import make_env, task_info
 from ccdp.tasks.base import SPLITS
+from ccdp.tasks.key_features import key_feature_dim
 from ccdp.util.devices import resolve_device
 
 
@@ -158,7 +159,7 @@ def evaluate(run: TrainedRun | str | Path, episodes: int, seed: int = 0, batch_s
     max_steps = recipe.plan.evaluation.max_steps
     feature = normalized_feature(recipe)
     z_normalizer = run.normalizers.key_feature
-    if task_info(recipe.task).key_feature_dims(recipe.horizon.predict).get(feature) != z_normalizer.low.shape[-1]:
+    if key_feature_dim(info, recipe.horizon.predict, {**recipe.failures, "feature": feature}) != z_normalizer.low.shape[-1]:
         z_normalizer = None
     policy = build_policy(run, seed=policy_seed(seed, split)).to(device) if workers == 1 else None
     parts, scenarios = [], []

@@ -17,14 +17,14 @@ from ccdp.policy.policy import CCDPPolicy
 from ccdp.policy.regions import RegionSelector, num_regions
 from ccdp.runs.loading import TrainedRun
 from ccdp.tasks import task_info
-from ccdp.tasks.key_features import synthetic_key_feature
+from ccdp.tasks.key_features import key_feature_dim, synthetic_key_feature
 
 
 def failure_feature_dim(recipe: Recipe) -> int:
     info = task_info(recipe.task)
     if recipe.failures["feature"] == "region":
         return num_regions(recipe.selector, info.num_modes)
-    return info.key_feature_dims(recipe.horizon.predict)[recipe.failures["feature"]]
+    return key_feature_dim(info, recipe.horizon.predict, recipe.failures)
 
 
 def build_policy(run: TrainedRun, seed: int = 0) -> CCDPPolicy:
@@ -44,7 +44,7 @@ def build_policy(run: TrainedRun, seed: int = 0) -> CCDPPolicy:
     return CCDPPolicy(eps, sampler, run.normalizers.action,
                       predict=recipe.horizon.predict, execute=recipe.horizon.execute,
                       action_low=low, action_high=high, selector=selector, seed=seed, memory=memory,
-                      candidates=candidates)
+                      candidates=candidates, key_encoder=run.normalizers.key_encoder)
 
 
 def _candidate_selector(run: TrainedRun, schedule, graph) -> CandidateSelector | None:
@@ -53,7 +53,8 @@ def _candidate_selector(run: TrainedRun, schedule, graph) -> CandidateSelector |
     if spec is None:
         return None
     feature, task = recipe.failures["feature"], recipe.task
-    feature_of = (lambda chunks: synthetic_key_feature(feature, chunks, None, task)) if spec["reject"] else None
+    encoder = run.normalizers.key_encoder
+    feature_of = (lambda chunks: synthetic_key_feature(feature, chunks, None, task, encoder)) if spec["reject"] else None
     rank = None
     if spec["keep"] == "likely":
         expert = graph if spec["expert"] == GRAPH_EXPERT else run.experts[spec["expert"]]

@@ -73,12 +73,17 @@ class CCDPPolicy(TensorDictModuleBase):
             env's :class:`~ccdp.policy.memory.FailureMemory` transform provides the failures instead.
         candidates: a :class:`~ccdp.policy.candidates.CandidateSelector` (recipe ``candidates``), or None: a scene then
             draws K chunks and keeps one that repeats no recorded failure (the most likely, when ranked).
+        key_encoder: a learned key feature's encoder (``failures.feature: learned``), or None: the policy then
+            writes the code z = E(chunk) of every chunk it predicts (``keys.CHUNK_FEATURE``), which the failure
+            memory records when the attempt fails.
     """
 
     def __init__(self, eps: ComposedEps, sampler: Sampler, action_normalizer: Normalizer, *, predict: int,
                  execute: int, action_low, action_high, selector: RegionSelector | None = None, seed: int = 0,
-                 memory: FailureMemory | None = None, candidates: CandidateSelector | None = None):
+                 memory: FailureMemory | None = None, candidates: CandidateSelector | None = None,
+                 key_encoder: torch.nn.Module | None = None):
         super().__init__()
+        self.key_encoder = key_encoder
         self.candidates = candidates
         self.memory = memory
         self._queue: list[torch.Tensor] = []
@@ -103,7 +108,7 @@ class CCDPPolicy(TensorDictModuleBase):
                        if k not in wanted and k not in (keys.NOISY_ACTION, keys.TIMESTEP)]
         self.in_keys = wanted
         self.out_keys = ([keys.ACTION, keys.ACTION_CHUNK, keys.DIVERGED, keys.CLIPPED_STEPS, keys.EVALUATIONS]
-                         + ([keys.REGION] if selector else []))
+                         + ([keys.REGION] if selector else []) + ([keys.CHUNK_FEATURE] if key_encoder else []))
 
     @classmethod
     def from_run(cls, path, device: str | torch.device = "cpu", seed: int = 0) -> "CCDPPolicy":
@@ -215,6 +220,8 @@ class CCDPPolicy(TensorDictModuleBase):
                keys.EVALUATIONS: Unbounded(shape=(1,), dtype=torch.long)}
         if self.selector is not None:
             out[keys.REGION] = Unbounded(shape=(self.selector.num_regions,))
+        if self.key_encoder is not None:
+            out[keys.CHUNK_FEATURE] = Unbounded(shape=(self.key_encoder.dim,))
         return Composite(out, shape=(), device=self.device)
 
     def _apply(self, fn, recurse: bool = True):
@@ -294,4 +301,6 @@ class CCDPPolicy(TensorDictModuleBase):
         td[keys.DIVERGED] = nonfinite.reshape(*batch, 1)
         td[keys.CLIPPED_STEPS] = clipped.reshape(*batch, 1)
         td[keys.EVALUATIONS] = evaluations.reshape(*batch, 1)
+        if self.key_encoder is not None:
+            td[keys.CHUNK_FEATURE] = self.key_encoder(chunk)
         return td

@@ -45,6 +45,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import EnvBase
 
 from ccdp import keys
+from ccdp.experts.key_encoder import ENCODER_DEFAULTS, LEARNED
 from ccdp.tasks.outcome import Demonstration, Outcome  # noqa: F401  (re-exported: tasks import them from here)
 from ccdp.tasks.scenarios import SPLITS, scenario_seed  # noqa: F401  (SPLITS re-exported)
 from ccdp.tasks.specs import task_specs
@@ -81,7 +82,7 @@ class TaskEnv(EnvBase):
     asset: ClassVar[str] = ""
     action_dim: ClassVar[int]
     obs_dim: ClassVar[int]
-    final_state_dim: ClassVar[int]
+    final_state_dim: ClassVar[int] = 0  # 0: the task reports no final state (key feature: action or learned)
     action_low: ClassVar[tuple[float, ...]]
     action_high: ClassVar[tuple[float, ...]]
     default_history: ClassVar[int] = 0
@@ -116,9 +117,10 @@ class TaskEnv(EnvBase):
 
     @classmethod
     def chunk_features(cls) -> tuple[str, ...]:
-        """The key features an action chunk determines alone: the chunk itself, and those the task models."""
+        """The key features an action chunk determines alone: the chunk itself, its learned code (a run's key
+        encoder, :mod:`ccdp.experts.key_encoder`), and those the task models."""
         models = {"primitive": "classify_primitive", "final_state": "predict_final_state"}
-        return ("action", *(name for name, model in models.items() if hasattr(cls, model)))
+        return ("action", LEARNED, *(name for name, model in models.items() if hasattr(cls, model)))
 
     def __init__(
         self,
@@ -287,7 +289,9 @@ class TaskEnv(EnvBase):
     @classmethod
     def key_feature_dims(cls, predict: int) -> dict[str, int]:
         """Flat dims of the failure key features z(.) this task supports."""
-        dims = {"action": predict * cls.action_dim, "final_state": cls.final_state_dim}
+        dims = {"action": predict * cls.action_dim, LEARNED: ENCODER_DEFAULTS["dim"]}
+        if cls.final_state_dim:
+            dims["final_state"] = cls.final_state_dim
         if cls.num_primitives:
             dims["primitive"] = cls.num_primitives
         if cls.num_modes:

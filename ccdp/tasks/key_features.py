@@ -6,10 +6,12 @@ Two views of one feature:
   ``next`` tensordict (what the env reported), used by the failure memory during a rollout. Built in, as in the
   paper: ``action`` (the failed chunk a^f, flattened, env units), ``final_state`` (the state the attempt reached,
   env units), ``primitive`` (the one-hot primitive label the env reports), plus ``region`` (the one-hot region
-  DP*'s selector chose; DP* only). :func:`register_key_feature` adds one;
+  DP*'s selector chose; DP* only) and ``learned`` (the run's key encoder's code of the chunk, which the policy
+  writes: :mod:`ccdp.experts.key_encoder`; no task code). :func:`register_key_feature` adds one;
 - of a chunk alone, :func:`synthetic_key_feature`, used where no rollout exists (the recovery synthesis and the
   candidates' rejection): ``action`` is the chunk itself, ``final_state`` comes from the nearest demonstration or
-  the task's model of where a chunk ends, ``primitive`` from the task's classifier.
+  the task's model of where a chunk ends, ``primitive`` from the task's classifier, ``learned`` from the run's
+  key encoder.
 
 :func:`feature_normalizer` gives the [-1, 1] normalizer of a feature: the units of δ_z.
 """
@@ -24,6 +26,7 @@ from tensordict import TensorDict, TensorDictBase
 from ccdp import keys
 from ccdp.errors import RecipeError
 from ccdp.experts import Normalizer
+from ccdp.experts.key_encoder import ENCODER_DEFAULTS, LEARNED, KeyEncoder, scaled_normalizer
 from ccdp.tasks import task_class
 
 KeyFeature = Callable[[TensorDictBase, TensorDictBase], torch.Tensor]
@@ -42,6 +45,16 @@ def register_key_feature(name: str) -> Callable[[KeyFeature], KeyFeature]:
 
 def registered_key_features() -> list[str]:
     return sorted(_KEY_FEATURES)
+
+
+def key_feature_dim(info, predict: int, failures: dict) -> int:
+    """d_z of the recipe's key feature (its ``failures`` section) on a task (``info``, a TaskInfo) for chunks of
+    ``predict`` waypoints: the task's own dims, or a learned encoder's ``dim``. DP*'s region memory is measured
+    in action space."""
+    feature = failures["feature"]
+    if feature == LEARNED:
+        return int((failures.get("encoder") or {}).get("dim", ENCODER_DEFAULTS["dim"]))
+    return info.key_feature_dims(predict)["action" if feature == "region" else feature]
 
 
 def key_feature(name: str) -> KeyFeature:
@@ -69,6 +82,11 @@ def _primitive_feature(root: TensorDictBase, nxt: TensorDictBase) -> torch.Tenso
     return nxt[keys.PRIMITIVE]
 
 
+@register_key_feature("learned")
+def _learned_feature(root: TensorDictBase, nxt: TensorDictBase) -> torch.Tensor:
+    return root[keys.CHUNK_FEATURE]
+
+
 @register_key_feature("region")
 def _region_feature(root: TensorDictBase, nxt: TensorDictBase) -> torch.Tensor:
     return root[keys.REGION]
@@ -76,21 +94,27 @@ def _region_feature(root: TensorDictBase, nxt: TensorDictBase) -> torch.Tensor:
 
 
 def synthetic_key_feature(name: str, chunks: torch.Tensor, demos: TensorDict | None,
-                          task: str | None = None) -> torch.Tensor:
+                          task: str | None = None, encoder: KeyEncoder | None = None) -> torch.Tensor:
     """z(a) [M, d_z] of action chunks ``chunks`` [M, L, d_a] (env units) without executing them.
 
     ``final_state`` comes from the demonstrations when they are given (the synthesis), else from the task's
-    model of where a chunk ends (``TaskEnv.predict_final_state``; the candidates' rejection).
+    model of where a chunk ends (``TaskEnv.predict_final_state``; the candidates' rejection). ``learned`` is
+    the run's key ``encoder``'s code.
     """
     if name == "action":
         return chunks.flatten(1)
+    if name == LEARNED:
+        if encoder is None:
+            raise RecipeError("the learned key feature needs the run's key encoder (fitted with its normalizers)",
+                              key="failures.feature")
+        return encoder(chunks).to(chunks.dtype)
     if name == "final_state" and demos is not None:
         reference = demos[keys.ACTION_CHUNK].flatten(1)
         nearest = torch.cdist(chunks.flatten(1), reference).argmin(dim=1)
         return demos[keys.FINAL_STATE][nearest]
     if name not in ("primitive", "final_state"):
         raise RecipeError(f"key feature '{name}' cannot be computed for synthesized actions "
-                          "(use action, final_state or primitive)", key="failures.feature")
+                          "(use action, final_state, primitive or learned)", key="failures.feature")
     cls = task_class(task) if task is not None else None
     if cls is None or name not in cls.chunk_features() or (name == "primitive" and not cls.num_primitives):
         model = "a primitive classifier" if name == "primitive" else "a model of the final state"
@@ -103,18 +127,33 @@ def synthetic_key_feature(name: str, chunks: torch.Tensor, demos: TensorDict | N
 
 
 def feature_normalizer(name: str, demos: TensorDict, action_normalizer: Normalizer,
-                       task: str | None = None) -> Normalizer:
+                       task: str | None = None, encoder: KeyEncoder | None = None) -> Normalizer:
     """The [-1, 1] normalizer of key feature ``name`` (the units of δ_z).
 
     z = action uses the action normalizer's range, once per waypoint; a one-hot primitive is [0, 1] per
-    label; other features are fitted on the demos.
+    label; a learned code is scaled so that the demonstrations' near / far boundary is 1
+    (:func:`ccdp.experts.key_encoder.scaled_normalizer`); other features are fitted on the demos.
     """
     if name == "action":
-        L = demos[keys.ACTION_CHUNK].shape[1]
-        bounds = torch.stack([action_normalizer.low.repeat(L), action_normalizer.high.repeat(L)])
-        return Normalizer(bounds.shape[-1]).fit(bounds)
+        return chunk_normalizer(action_normalizer, demos[keys.ACTION_CHUNK].shape[1])
     if name == "primitive":
         P = task_class(task).num_primitives
         return Normalizer(P).fit(torch.stack([torch.zeros(P), torch.ones(P)]))
-    z = synthetic_key_feature(name, demos[keys.ACTION_CHUNK], demos, task)
+    z = synthetic_key_feature(name, demos[keys.ACTION_CHUNK], demos, task, encoder)
+    if name == LEARNED:
+        return scaled_normalizer(z)
     return Normalizer(z.shape[-1]).fit(z)
+
+
+def chunk_normalizer(action_normalizer: Normalizer, predict: int) -> Normalizer:
+    """The [-1, 1] normalizer of a flat chunk of ``predict`` waypoints: the action normalizer's, per waypoint."""
+    bounds = torch.stack([action_normalizer.low.repeat(predict), action_normalizer.high.repeat(predict)])
+    return Normalizer(bounds.shape[-1]).fit(bounds)
+
+
+def fit_key_encoder(demos: TensorDict, action_normalizer: Normalizer, observation_normalizer: Normalizer,
+                    spec: dict | None = None, seed: int = 0) -> KeyEncoder:
+    """The learned key feature's encoder, trained on the demonstrations alone (:mod:`ccdp.experts.key_encoder`)."""
+    chunks = demos[keys.ACTION_CHUNK]
+    return KeyEncoder.fit(chunks, demos[keys.OBSERVATION], chunk_normalizer(action_normalizer, chunks.shape[1]),
+                          observation_normalizer, spec, seed)

@@ -14,7 +14,8 @@ class Outcome:
 
     success: bool  # the task is solved
     attempt_over: bool  # this chunk ended an attempt (success or failure)
-    final_state: np.ndarray  # the state the attempt reached [d_f]
+    final_state: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))  # the state the attempt
+    #   reached [d_f] (a task with final_state_dim 0 reports none: its key feature is the action or learned)
     implicit_ok: bool | None = True  # the attempt respected the implicit objective (None: does not count)
     primitive: int | None = None  # the primitive label executed (tasks that have one)
     subgoal_reached: bool = False  # this chunk completed one sub-goal (multi-goal tasks)

@@ -130,7 +130,7 @@ class TrainingData:
                           action_normalizer=self.normalizers.action,
                           observation_normalizer=self.normalizers.observation, sampler=sampler,
                           action_shape=recipe.action_shape, generator=torch.Generator().manual_seed(seed),
-                          task=recipe.task)
+                          task=recipe.task, encoder=self.normalizers.key_encoder)
 
     def hole_check(self, name: str, experts: dict[str, Expert], rows: TensorDict, *, seed: int,
                    samples: int = 256) -> dict:
@@ -147,7 +147,7 @@ class TrainingData:
                           feature=recipe.failures["feature"], demos=self.demos, delta_z=float(source["delta_z"]),
                           action_normalizer=self.normalizers.action, sampler=sampler,
                           action_shape=recipe.action_shape, generator=g, observations=rows[keys.OBSERVATION][pick],
-                          task=recipe.task)
+                          task=recipe.task, encoder=self.normalizers.key_encoder)
 
 
 def heldout_episodes(episodes: int) -> int:

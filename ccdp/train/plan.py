@@ -26,7 +26,7 @@ from ccdp.experts import Expert
 from ccdp.util.records import first_difference, plain, tensor_crc
 from ccdp.util.files import safe_load
 from ccdp.config.schema import Recipe
-from ccdp.runs.normalizers import Normalizers, demos_fingerprint, load_normalizers, normalized_feature
+from ccdp.runs.normalizers import Normalizers, demos_fingerprint, fit_run_normalizers, load_normalizers
 from ccdp.runs.directory import expert_path, partial_path, stage_path
 from ccdp.config.plan import DEMOS, RECOVERY, Plan
 from ccdp.config.schema import FAILURE, FAILURE_SET_CONDITION
@@ -81,7 +81,7 @@ def _read_normalizers(plan: Plan, name: str, normalizers: Normalizers) -> list:
     net = plan.networks[name]
     reads_feature = not net.single_phase or any(c in (FAILURE, FAILURE_SET_CONDITION) for c in net.spec.get("conditions", ()))
     state = normalizers.state_dict()
-    return [v for k, v in state.items() if reads_feature or not k.startswith("key_feature.")]
+    return [v for k, v in state.items() if reads_feature or not k.startswith(("key_feature.", "key_encoder."))]
 
 
 def fit_steps(plan: Plan, keep: dict[str, bool], partials: dict) -> tuple[list[FitStep], list[str]]:
@@ -108,8 +108,7 @@ def training_records(plan: Plan, demos: TensorDict) -> dict[str, dict]:
 
 
 def fit_normalizers(plan: Plan, demos: TensorDict) -> Normalizers:
-    recipe = plan.recipe
-    return Normalizers.fit(demos, normalized_feature(recipe), plan.task.action_bounds, task=recipe.task)
+    return fit_run_normalizers(plan.recipe, demos, plan.task.action_bounds)
 
 
 def _check_same_run(recipe: Recipe, run: Path) -> None:

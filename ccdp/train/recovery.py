@@ -29,7 +29,8 @@ Key features of synthesized actions: ``action`` is the action chunk itself;
 demonstration whose chunk is nearest to the synthesized one), so the synthesis
 needs no model of the task; ``primitive`` is the one-hot label the task's own
 deterministic classifier (``TaskEnv.classify_primitive(chunk)``, tested against
-the primitive the physics executed) gives the chunk.
+the primitive the physics executed) gives the chunk; ``learned`` is the code the
+run's key encoder gives it (:mod:`ccdp.experts.key_encoder`).
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ from ccdp.composers import compose
 from ccdp.diffusion import Sampler
 from ccdp.errors import RecipeError
 from ccdp.experts import Expert, Normalizer
+from ccdp.experts.key_encoder import KeyEncoder
 from ccdp.tasks.key_features import feature_normalizer, synthetic_key_feature
 
 PAIR_MODES = ("far", "near")
@@ -71,7 +73,7 @@ def pair_mask(z: torch.Tensor, x: torch.Tensor, delta_z: float, delta_x: float, 
 def candidate_actions(experts: dict[str, Expert], spec: dict, demos: TensorDict, *, feature: str,
                action_normalizer: Normalizer, observation_normalizer: Normalizer, sampler: Sampler,
                action_shape: tuple[int, int], generator: torch.Generator, batch_size: int = 4096,
-               task: str | None = None):
+               task: str | None = None, encoder: KeyEncoder | None = None):
     """Steps 1–2 of the synthesis: ``states`` groups of ``actions_per_state`` actions drawn at noisy copies of
     demonstration states from ε̄ = ε_a + w_s (ε_s − ε_a). Returns (a normalized [S·A, L, d_a], x normalized
     [S, A, d_x], x env units [S·A, d_x], z env units [S·A, d_z], z normalized [S, A, d_z])."""
@@ -94,8 +96,8 @@ def candidate_actions(experts: dict[str, Expert], spec: dict, demos: TensorDict,
     a_norm = torch.cat(actions)  # [S*A, L, d_a]
     a_raw = action_normalizer.unnormalize(a_norm)
 
-    z_raw = synthetic_key_feature(feature, a_raw, demos, task)  # [S*A, d_z]
-    z_norm = feature_normalizer(feature, demos, action_normalizer, task).normalize(z_raw).reshape(S, A, -1)
+    z_raw = synthetic_key_feature(feature, a_raw, demos, task, encoder)  # [S*A, d_z]
+    z_norm = feature_normalizer(feature, demos, action_normalizer, task, encoder).normalize(z_raw).reshape(S, A, -1)
     return a_norm, x_norm, x_raw, z_raw, z_norm
 
 
@@ -114,6 +116,7 @@ def synthesize(
     batch_size: int = 4096,
     max_pairs: int = 200_000,
     task: str | None = None,
+    encoder: KeyEncoder | None = None,
 ) -> tuple[TensorDict, dict]:
     """Build R for one recovery expert. ``spec`` is its ``data`` entry; returns (rows, statistics).
 
@@ -124,12 +127,12 @@ def synthesize(
         return synthesize_sets(experts, spec, demos, feature=feature, action_normalizer=action_normalizer,
                                observation_normalizer=observation_normalizer, sampler=sampler,
                                action_shape=action_shape, generator=generator, batch_size=batch_size,
-                               max_pairs=max_pairs, task=task)
+                               max_pairs=max_pairs, task=task, encoder=encoder)
     a_norm, x_norm, x_raw, z_raw, z_norm = candidate_actions(experts, spec, demos, feature=feature,
                                                       action_normalizer=action_normalizer,
                                                       observation_normalizer=observation_normalizer, sampler=sampler,
                                                       action_shape=action_shape, generator=generator,
-                                                      batch_size=batch_size, task=task)
+                                                      batch_size=batch_size, task=task, encoder=encoder)
     mode = spec.get("mode", "far")
     keep = pair_mask(z_norm, x_norm, float(spec["delta_z"]), float(spec["delta_x"]), mode)
     s_idx, f_idx, j_idx = torch.nonzero(keep, as_tuple=True)
@@ -163,7 +166,7 @@ def synthesize(
 def hole_ratio(recovery: Expert, prior: Expert, failures: torch.Tensor, *, feature: str, demos: TensorDict,
                delta_z: float, action_normalizer: Normalizer, sampler: Sampler, action_shape: tuple[int, int],
                generator: torch.Generator, observations: torch.Tensor | None = None, task: str | None = None,
-               mask: torch.Tensor | None = None) -> dict:
+               mask: torch.Tensor | None = None, encoder: KeyEncoder | None = None) -> dict:
     """Does ε_z(a | z^f) avoid z^f? The share of its samples within δ_z of z^f, relative to the prior's.
 
     1.0 means no hole was learned; 0 means the recovery expert never samples near the failure. With ``mask``
@@ -178,12 +181,12 @@ def hole_ratio(recovery: Expert, prior: Expert, failures: torch.Tensor, *, featu
         members, filled = failures, mask
     if observations is not None:
         td[keys.OBSERVATION] = observations
-    norm = feature_normalizer(feature, demos, action_normalizer, task)
+    norm = feature_normalizer(feature, demos, action_normalizer, task, encoder)
     z_f = norm.normalize(members)  # [n, slots, d_z]
 
     def near_share(expert: Expert) -> float:
         chunks = action_normalizer.unnormalize(sampler.sample(expert, td.clone(), action_shape, generator=generator))
-        z = norm.normalize(synthetic_key_feature(feature, chunks, demos, task))
+        z = norm.normalize(synthetic_key_feature(feature, chunks, demos, task, encoder))
         near = ((z.unsqueeze(1) - z_f).square().sum(-1) < delta_z) & filled
         return float(near.any(-1).float().mean())
 
@@ -196,7 +199,8 @@ def hole_ratio(recovery: Expert, prior: Expert, failures: torch.Tensor, *, featu
 def synthesize_sets(experts: dict[str, Expert], spec: dict, demos: TensorDict, *, feature: str,
                     action_normalizer: Normalizer, observation_normalizer: Normalizer, sampler: Sampler,
                     action_shape: tuple[int, int], generator: torch.Generator, batch_size: int = 4096,
-                    max_pairs: int = 200_000, task: str | None = None) -> tuple[TensorDict, dict]:
+                    max_pairs: int = 200_000, task: str | None = None,
+                    encoder: KeyEncoder | None = None) -> tuple[TensorDict, dict]:
     """R for a set-conditioned recovery expert (:mod:`ccdp.experts.set_recovery`).
 
     Within each state group, ``sets_per_state`` sets of k ~ U{1 … set_size} of the group's actions play the
@@ -209,7 +213,7 @@ def synthesize_sets(experts: dict[str, Expert], spec: dict, demos: TensorDict, *
     a_norm, x_norm, x_raw, z_raw, z_norm = candidate_actions(
         experts, spec, demos, feature=feature, action_normalizer=action_normalizer,
         observation_normalizer=observation_normalizer, sampler=sampler, action_shape=action_shape,
-        generator=generator, batch_size=batch_size, task=task)
+        generator=generator, batch_size=batch_size, task=task, encoder=encoder)
     far = squared_distances(z_norm) > float(spec["delta_z"])  # [S, A, A]
     close = squared_distances(x_norm) < float(spec["delta_x"])
     order = torch.rand(S, T, A, generator=generator).argsort(-1)  # a random order of each group's actions
