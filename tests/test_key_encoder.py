@@ -117,3 +117,16 @@ def test_a_run_with_the_learned_feature_trains_and_remembers_its_codes(tmp_path)
     memory = rollout["next", *keys.FAILURE_FEATURES]
     for scene in torch.nonzero(failed[:, 0]).flatten().tolist():
         assert torch.allclose(memory[scene, 0, 0], codes[scene, 0], atol=1e-6)
+
+    # deployment: the policy's own memory records the code of the chunk whose attempt failed (reach2d's chunk
+    # is one waypoint, the action select_action returns)
+    from tensordict import TensorDict
+
+    policy.reset()
+    observation = env.reset().select(*policy.in_keys, strict=False)
+    action = policy.select_action(observation)
+    policy.record_outcome(True)
+    memory = TensorDict({}, batch_size=[4])
+    policy.memory.fill(memory)
+    assert memory[keys.FAILURE_MASK][:, 0].all()
+    assert torch.allclose(memory[keys.FAILURE_FEATURES][:, 0], encoder(action.unsqueeze(1)), atol=1e-6)
