@@ -53,6 +53,11 @@ def test_default_space_of_a_ccdp_graph(study):
         ("graph.terms[0].weight.cap", 2.0, 32.0)]
     with pytest.raises(CCDPError, match="no weighted term"):
         default_space({"graph": "policy", "failures": {"delta_z": 0.3}})
+    # δ_z's range is capped at 4 in [-1, 1] units, not in a learned feature's (1 = the data's boundary)
+    graph = {"base": "prior", "terms": [{"expert": "recovery", "weight": 1.0}]}
+    for feature, high in (("action", 4.0), ("learned", 8.0)):
+        space = default_space({"graph": graph, "failures": {"feature": feature, "delta_z": 2.0}})
+        assert (space[-1].key, space[-1].low, space[-1].high) == ("failures.delta_z", 0.5, high)
 
 
 def test_trials_table_and_the_hand_set_trial(study):

@@ -30,6 +30,7 @@ from typing import Any
 
 import yaml
 
+from ccdp.experts.key_encoder import LEARNED
 from ccdp.errors import CCDPError, RecipeError
 from ccdp.evaluate.settings import check_sampling_override
 
@@ -168,7 +169,8 @@ def default_space(cfg: Mapping) -> list[Param]:
 
     - each term's weight (a number, or the ``value`` / ``after_failure`` of a ``{value, after_failure}`` weight,
       and the ``ratio`` / ``cap`` of an adaptive one) that is set above 0, over [w / 4, 4 w], log-uniform;
-    - ``failures.delta_z``, over [δ_z / 4, 4 δ_z] (capped at 4, the largest squared distance in [-1, 1]²);
+    - ``failures.delta_z``, over [δ_z / 4, 4 δ_z] (capped at 4, the largest squared distance in [-1, 1]², except
+      for a learned key feature, whose units have no range);
     - ``candidates.count`` over {2, 4, 8, 16}, when the recipe draws candidates;
     - ``sampler.steps`` over {8, 16, 32}, when its sampler takes a step count (DPM-Solver++, DDIM, Euler, Heun).
 
@@ -192,9 +194,12 @@ def default_space(cfg: Mapping) -> list[Param]:
     if not params:
         raise CCDPError("the run's graph has no weighted term to tune (a single expert's policy); give a space with "
                         "--space FILE or a recipe 'tune:' section")
-    delta_z = (cfg.get("failures") or {}).get("delta_z")
+    failures = cfg.get("failures") or {}
+    delta_z = failures.get("delta_z")
     if isinstance(delta_z, (int, float)) and delta_z > 0:
-        low, high = delta_z / DEFAULT_SPREAD, min(delta_z * DEFAULT_SPREAD, 4.0)
+        low, high = delta_z / DEFAULT_SPREAD, delta_z * DEFAULT_SPREAD
+        if failures.get("feature") != LEARNED:
+            high = min(high, 4.0)
         params.append(Param("failures.delta_z", "float", low=low, high=max(high, low), log=True))
     if cfg.get("candidates"):
         params.append(Param("candidates.count", "choice", choices=tuple(DEFAULT_CANDIDATES)))
