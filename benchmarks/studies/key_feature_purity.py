@@ -11,7 +11,7 @@ For each run (a ``ccdp train recipes/TASK/ccdp_learned.yaml`` folder) and its de
   decision (‖Δz‖² > δ_z, the run's δ_z) equals the hand-given feature's (its recipe's δ_z), and the share
   of pairs each calls far. This is the decision the synthesis makes.
 
-    python benchmarks/studies/key_feature_purity.py --demos DEMOS_DIR RUN [--demos DEMOS_DIR RUN ...]
+    python benchmarks/studies/key_feature_purity.py RUN [RUN ...] --demos DEMOS_DIR [--demos DEMOS_DIR ...] [--sweep]
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from ccdp.train.recovery import candidate_actions, squared_distances
 
 ROOT = Path(__file__).resolve().parents[2]
 HELDOUT = 60
+SWEEP = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)  # multiples of the run's δ_z for --sweep
 
 
 def purity(train_z: torch.Tensor, train_mode: torch.Tensor, test_z: torch.Tensor, test_mode: torch.Tensor) -> float:
@@ -74,6 +75,11 @@ def study(run_dir: Path, demos_dir: Path, seed: int = 0) -> dict:
     row["agreement"] = float((far_learned == far_hand)[close].float().mean())
     row["far_learned"] = float(far_learned[close].float().mean())
     row["far_hand"] = float(far_hand[close].float().mean())
+    d_learned = squared_distances(z_learned)
+    row["sweep"] = [(scale * float(source["delta_z"]),
+                     float((d_learned > scale * float(source["delta_z"]))[close & ~far_hand].float().mean()),
+                     float((d_learned <= scale * float(source["delta_z"]))[close & far_hand].float().mean()))
+                    for scale in SWEEP]
     return row
 
 
@@ -83,6 +89,10 @@ def main() -> None:
     parser.add_argument("--demos", action="append", type=Path, required=True,
                         help="each run's demonstrations folder, in the order of the runs")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--sweep", action="store_true",
+                        help="also, per run, the learned feature's errors against the hand-given one's decision "
+                             "at other δ_z: pairs the hand-given feature calls near that it calls far, and the "
+                             "reverse")
     args = parser.parse_args()
     if len(args.demos) != len(args.runs):
         parser.error(f"give one --demos per run ({len(args.runs)} runs, {len(args.demos)} --demos)")
@@ -90,11 +100,16 @@ def main() -> None:
     print("| task | modes | hand feature | purity learned | purity action | purity hand | pairs | agreement | "
           "far (learned) | far (hand) |")
     print("|---|---|---|---|---|---|---|---|---|---|")
-    for run, demos in zip(args.runs, args.demos):
-        r = study(run, demos)
+    rows = [study(run, demos) for run, demos in zip(args.runs, args.demos)]
+    for r in rows:
         print(f"| {r['task']} | {r['modes']} | {r['hand']} | {r['purity_learned']:.3f} | {r['purity_action']:.3f} | "
               f"{r['purity_hand']:.3f} | {r['pairs']} | {r['agreement']:.3f} | {r['far_learned']:.3f} | "
               f"{r['far_hand']:.3f} |")
+    if args.sweep:
+        for r in rows:
+            print(f"\n{r['task']}: δ_z | hand-near pairs called far | hand-far pairs called near")
+            for delta, near_far, far_near in r["sweep"]:
+                print(f"  {delta:.3g} | {near_far:.3f} | {far_near:.3f}")
 
 
 if __name__ == "__main__":
