@@ -2,8 +2,7 @@
 # z = E(chunk), the code of a chunk autoencoder whose decoder also sees the state (ccdp/experts/key_encoder.py),
 # scaled so that δ_z = 1 is the demonstrations' near / far boundary. No task code. The code also spreads the
 # chunks of one primitive (how it approaches the object), so that boundary calls too many of them apart:
-# δ_z = 8 was chosen on 100 val scenarios (1: 80, 4: 93, 8: 96; encoder noise 0.3 at 1: 79;
-# docs/results/history.md).
+# δ_z = 8 was chosen on 100 val scenarios (1: 80, 4: 93, 8: 96; other encoder settings: docs/results/history.md).
 extends: ccdp.yaml
 method: ccdp_learned
 experts: {recovery: {data: {feature: learned, delta_z: 8.0}}}
