@@ -366,4 +366,4 @@ def test_predicted_final_state_is_where_the_physics_leaves_the_cube():
     final = nxt[keys.FINAL_STATE].numpy()
     np.testing.assert_array_equal(op.over_shaft(predicted), op.over_shaft(final))
     assert np.linalg.norm(predicted - final, axis=1).max() < op.INTERIOR_HALF
-    assert op.ObjectPacking.chunk_features() == ("action", "final_state")
+    assert op.ObjectPacking.chunk_features() == ("action", "learned", "final_state")
