@@ -108,7 +108,7 @@ class CCDPPolicy(TensorDictModuleBase):
                        if k not in wanted and k not in (keys.NOISY_ACTION, keys.TIMESTEP)]
         self.in_keys = wanted
         self.out_keys = ([keys.ACTION, keys.ACTION_CHUNK, keys.DIVERGED, keys.CLIPPED_STEPS, keys.EVALUATIONS]
-                         + ([keys.REGION] if selector else []) + ([keys.CHUNK_FEATURE] if key_encoder else []))
+                         + ([keys.REGION] if selector else []) + ([keys.CHUNK_FEATURE] if key_encoder is not None else []))
 
     @classmethod
     def from_run(cls, path, device: str | torch.device = "cpu", seed: int = 0) -> "CCDPPolicy":

@@ -82,7 +82,7 @@ def _primitive_feature(root: TensorDictBase, nxt: TensorDictBase) -> torch.Tenso
     return nxt[keys.PRIMITIVE]
 
 
-@register_key_feature("learned")
+@register_key_feature(LEARNED)
 def _learned_feature(root: TensorDictBase, nxt: TensorDictBase) -> torch.Tensor:
     return root[keys.CHUNK_FEATURE]
 
