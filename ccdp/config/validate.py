@@ -18,10 +18,11 @@ from ccdp.errors import CCDPError, RecipeError
 from ccdp.config.retype import without_retyped
 
 from ccdp.config.schema import (FAILURE, FAILURE_SET, FAILURE_SET_CONDITION, FAILURE_SET_MASK,
-                                GRAPH_EXPERT, KEY_ENCODER, MODULE_PATTERN, OBSERVATION, REGION, REQUIRED_KEYS, SECTIONS,
+                                GRAPH_EXPERT, KEY_ENCODER, MODULE_PATTERN, REGION, REQUIRED_KEYS, SECTIONS,
                                 TOP_LEVEL_KEYS, TRAIN, Recipe, TaskDims, check_section)
 
 from ccdp.config.validate_experts import check_architectures, validate_experts
+from ccdp.config.validate_recovery import check_recovery_samplers, recovery_defaults
 from ccdp.tasks.key_features import LEARNED, key_feature_dim
 
 # ----------------------------------------------------------------- validation
@@ -54,12 +55,12 @@ def validate(cfg: dict, source: str | None) -> Recipe:
     check_architectures(out["experts"], dims, out["horizon"])
     graph_node = _graph(cfg["graph"], out["experts"])
     out["graph"] = copy.deepcopy(cfg["graph"])
-    _recovery_defaults(out["experts"], out["graph"], out["failures"])
+    recovery_defaults(out["experts"], out["graph"], out["failures"])
     _check_selector(out)
     if cfg.get("candidates") is not None:
         out["candidates"] = _candidates(cfg["candidates"], out)
     out["diffusion"], out["sampler"], schedule = _diffusion(cfg.get("diffusion"), cfg.get("sampler"))
-    _check_recovery_samplers(out["experts"], schedule)
+    check_recovery_samplers(out["experts"], schedule)
     train_keys_have_effect(cfg.get("train"), "train")
     out["train"] = resolve_train(cfg.get("train"), check_section(cfg.get("train"), TRAIN, "train"), "train")
     out["eval"] = check_section(cfg.get("eval"), SECTIONS["eval"], "eval")
@@ -262,93 +263,6 @@ def _check_foreach(spec: Any, experts: dict[str, dict], key: str) -> None:
         _check_foreach(node, experts, f"{term_key}.node")
 
 
-def _base_expert(graph: Any) -> str | None:
-    """The expert at the bottom of the graph's ``base`` chain (the default prior ε_a), if any."""
-    while isinstance(graph, Mapping):
-        graph = graph.get("base", graph.get("expert"))
-    return graph if isinstance(graph, str) else None
-
-
-def _recovery_defaults(experts: dict[str, dict], graph: Any, failures: dict) -> None:
-    """Fill ``feature``, ``prior`` and ``state`` of every recovery source and check them; reject cycles of
-    networks that synthesize each other's data (a shared network may use views of itself)."""
-    observation_only = [e for e, spec in experts.items() if spec.get("conditions") == [OBSERVATION]]
-    needs: dict[str, set[str]] = {}
-    for network, spec in experts.items():
-        sources = spec.get("data")
-        if sources is None:
-            continue
-        listed = isinstance(sources, list)
-        for i, source in enumerate(sources if listed else [sources]):
-            if source["source"] != "recovery":
-                continue
-            key = f"experts.{network}.data" + (f"[{i}]" if listed else "")
-            feature = source.setdefault("feature", failures["feature"])
-            if feature != failures["feature"]:
-                raise RecipeError(f"must match failures.feature ({failures['feature']!r}): the failure memory "
-                                  f"records one key feature, got {feature!r}", key=f"{key}.feature")
-            defaults = {"prior": _base_expert(graph),
-                        "state": observation_only[0] if len(observation_only) == 1 else None}
-            for role in ("prior", "state"):
-                if role not in source:
-                    if defaults[role] is None:
-                        why = ("the graph's base is not one expert" if role == "prior" else
-                               f"{len(observation_only)} experts are conditioned exactly on [observation]")
-                        raise RecipeError(f"name the {role} expert ({why})", key=f"{key}.{role}")
-                    source[role] = defaults[role]
-                if source[role] not in experts:
-                    raise RecipeError(f"no expert {source[role]!r}", key=f"{key}.{role}")
-                if source[role] == network:
-                    raise RecipeError("an expert cannot synthesize its own training data", key=f"{key}.{role}")
-                needs.setdefault(network, set()).add(experts[source[role]].get("from", source[role]))
-            _check_set_source(network, spec, source, failures, key)
-    _check_acyclic(needs)
-
-
-def _check_set_source(network: str, spec: dict, source: dict, failures: dict, key: str) -> None:
-    """A set-conditioned expert (conditions start with ``failure_set``) learns from sets, ``set_size`` ≥ 1,
-    no larger than the memory (``failures.max_failures``), whose size the rows are padded to (``slots``), and
-    smaller than a state's ``actions_per_state`` (the members are drawn among them, the answers are the rest)."""
-    wants_sets = (spec.get("conditions") or [None])[0] == FAILURE_SET_CONDITION
-    if "set_size" not in source:
-        if wants_sets:
-            raise RecipeError("a set-conditioned expert learns from sets of failures: give set_size",
-                              key=f"{key}.set_size")
-        return
-    if not wants_sets:
-        raise RecipeError(f"set_size makes rows for an expert conditioned on {FAILURE_SET_CONDITION!r} first",
-                          key=f"{key}.set_size")
-    if source["set_size"] > failures["max_failures"]:
-        raise RecipeError(f"{source['set_size']} is more than the memory holds (failures.max_failures = "
-                          f"{failures['max_failures']})", key=f"{key}.set_size")
-    if source["set_size"] >= source["actions_per_state"]:
-        raise RecipeError(f"{source['set_size']} leaves no action of a state's {source['actions_per_state']} "
-                          "(actions_per_state) to answer the set with: give set_size < actions_per_state",
-                          key=f"{key}.set_size")
-    source.setdefault("sets_per_state", 8)
-    source["slots"] = failures["max_failures"]
-
-
-def _check_acyclic(needs: dict[str, set[str]]) -> None:
-    """Reject cycles between distinct networks in 'is trained on data synthesized by'."""
-    done: set[str] = set()
-
-    def visit(network: str, path: list[str]) -> None:
-        if network in done:
-            return
-        for other in sorted(needs.get(network, ())):
-            if other == network:
-                continue  # a shared network trained on data from views of itself: trained in stages
-            if other in path:
-                cycle = path[path.index(other):] + [network, other]
-                raise RecipeError(f"cycle in recovery data: {' -> '.join(cycle)}", key=f"experts.{network}.data")
-            visit(other, path + [network])
-        done.add(network)
-
-    for network in sorted(needs):
-        visit(network, [])
-
-
 def _check_selector(out: dict) -> None:
     """The DP* selector picks a region label; it needs an expert conditioned on it, and mode labels if it uses them."""
     selector = out["selector"]
@@ -427,22 +341,6 @@ def _check_synthesis_memory(out: dict, dims: TaskDims) -> None:
                 raise RecipeError(f"too large for this machine: {rows} synthesized rows of {row} bytes need "
                                   f"{gib(rows * row)}, more than half its memory ({gib(budget)})",
                                   key=f"{key}.states")
-
-
-def _check_recovery_samplers(experts: dict[str, dict], schedule) -> None:
-    """A recovery source's own ``sampler`` (if any) must be one the recipe's noise schedule can drive."""
-    from ccdp.diffusion import build_sampler
-
-    for network, spec in experts.items():
-        sources = spec.get("data")
-        listed = isinstance(sources, list)
-        for i, source in enumerate(sources if listed else [sources] if sources else []):
-            if "sampler" in source:
-                key = f"experts.{network}.data" + (f"[{i}]" if listed else "") + ".sampler"
-                try:
-                    build_sampler(source["sampler"], schedule)
-                except RecipeError as error:
-                    raise RecipeError(error.message, key=key + (error.key or "").removeprefix("sampler")) from None
 
 
 def _check_quick(cfg: dict, source: str | None) -> dict:
