@@ -43,7 +43,8 @@ def test_default_space_of_a_ccdp_graph(study):
     cfg = load_run(run).recipe.cfg
     keys = [p.key for p in default_space(cfg)]
     # the state weight (1.0) and the recovery term's after_failure weight (1.0); its value 0 is left alone
-    assert keys == ["graph.terms[0].weight", "graph.terms[1].weight.after_failure", "failures.delta_z"]
+    # (no δ_z: the run draws no candidates, so δ_z would move only the repeat-failure metric's radius)
+    assert keys == ["graph.terms[0].weight", "graph.terms[1].weight.after_failure"]
     weight = default_space(cfg)[1]
     assert (weight.low, weight.high, weight.log) == (0.25, 4.0, True)
     adaptive = {"graph": {"base": "prior", "terms": [{"expert": "recovery", "weight": {
@@ -53,11 +54,18 @@ def test_default_space_of_a_ccdp_graph(study):
         ("graph.terms[0].weight.cap", 2.0, 32.0)]
     with pytest.raises(CCDPError, match="no weighted term"):
         default_space({"graph": "policy", "failures": {"delta_z": 0.3}})
-    # δ_z's range is capped at 4 in [-1, 1] units, not in a learned feature's (1 = the data's boundary)
+    # δ_z is searched where candidates reject by it: their own radius where they set one; its range is capped
+    # at 4 in [-1, 1] units, not in a learned feature's (1 = the data's boundary)
     graph = {"base": "prior", "terms": [{"expert": "recovery", "weight": 1.0}]}
     for feature, high in (("action", 4.0), ("learned", 8.0)):
-        space = default_space({"graph": graph, "failures": {"feature": feature, "delta_z": 2.0}})
-        assert (space[-1].key, space[-1].low, space[-1].high) == ("failures.delta_z", 0.5, high)
+        space = default_space({"graph": graph, "failures": {"feature": feature, "delta_z": 2.0},
+                               "candidates": {"count": 8}})
+        assert [(p.key, p.low, p.high) for p in space[1:]] == [("failures.delta_z", 0.5, high),
+                                                              ("candidates.count", None, None)]
+    own = default_space({"graph": graph, "failures": {"delta_z": 2.0}, "candidates": {"count": 8, "delta_z": 0.4}})
+    assert (own[1].key, own[1].low, own[1].high) == ("candidates.delta_z", 0.1, 1.6)
+    kept = default_space({"graph": graph, "failures": {"delta_z": 2.0}, "candidates": {"count": 8, "reject": False}})
+    assert [p.key for p in kept] == ["graph.terms[0].weight", "candidates.count"]
 
 
 def test_trials_table_and_the_hand_set_trial(study):
@@ -66,7 +74,7 @@ def test_trials_table_and_the_hand_set_trial(study):
     assert [r["trial"] for r in rows] == ["0", "1", "2"]
     first = rows[0]
     assert first["hand_set"] == "True"  # trial 0 is the recipe as trained
-    assert float(first["graph.terms[0].weight"]) == 1.0 and float(first["failures.delta_z"]) == 0.3
+    assert float(first["graph.terms[0].weight"]) == 1.0 and float(first["graph.terms[1].weight.after_failure"]) == 1.0
     assert len({r["graph.terms[1].weight.after_failure"] for r in rows}) == 3  # TPE moved off the hand-set point
     for r in rows:
         assert r["state"] in ("complete", "pruned")
@@ -92,11 +100,10 @@ def test_tuned_recipe_is_a_delta_that_loads_as_tuned(study):
     best = json.loads((out / "best.json").read_text())
     text = (out / "tuned.yaml").read_text()
     body = yaml.safe_load(text)
-    assert body["extends"].endswith("ccdp.yaml") and set(body) == {"extends", "graph", "failures"}
+    assert body["extends"].endswith("ccdp.yaml") and set(body) == {"extends", "graph"}
     tuned = load_recipe(out / "tuned.yaml")
     expected = with_sampling_overrides(load_run(run), best["overrides"]).recipe
     assert tuned.cfg["graph"] == expected.cfg["graph"]
-    assert tuned.cfg["failures"]["delta_z"] == expected.cfg["failures"]["delta_z"]
     assert tuned.cfg["experts"] == load_run(run).recipe.cfg["experts"]  # the experts as trained
 
 
@@ -114,7 +121,7 @@ def test_the_same_seed_asks_the_same_trials(study, tmp_path):
     again = tmp_path / "again"
     assert main(["tune", str(run), "--out", str(again), "--trials", "3", "--episodes", str(EPISODES),
                  "--rungs", "2"]) == 0
-    keys = ["graph.terms[0].weight", "graph.terms[1].weight.after_failure", "failures.delta_z", "val_success"]
+    keys = ["graph.terms[0].weight", "graph.terms[1].weight.after_failure", "val_success"]
     assert [[r[k] for k in keys] for r in read_trials(again)] == [[r[k] for k in keys] for r in read_trials(out)[:3]]
 
 

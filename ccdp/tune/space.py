@@ -169,8 +169,9 @@ def default_space(cfg: Mapping) -> list[Param]:
 
     - each term's weight (a number, or the ``value`` / ``after_failure`` of a ``{value, after_failure}`` weight,
       and the ``ratio`` / ``cap`` of an adaptive one) that is set above 0, over [w / 4, 4 w], log-uniform;
-    - ``failures.delta_z``, over [δ_z / 4, 4 δ_z] (capped at 4, the largest squared distance in [-1, 1]², except
-      for a learned key feature, whose units have no range);
+    - ``failures.delta_z`` (``candidates.delta_z`` where that section sets its own), over [δ_z / 4, 4 δ_z]
+      (capped at 4, the largest squared distance in [-1, 1]², except for a learned key feature, whose units have
+      no range), when the candidates reject: elsewhere δ_z changes no sample, only the repeat-failure metric;
     - ``candidates.count`` over {2, 4, 8, 16}, when the recipe draws candidates;
     - ``sampler.steps`` over {8, 16, 32}, when its sampler takes a step count (DPM-Solver++, DDIM, Euler, Heun).
 
@@ -195,13 +196,17 @@ def default_space(cfg: Mapping) -> list[Param]:
         raise CCDPError("the run's graph has no weighted term to tune (a single expert's policy); give a space with "
                         "--space FILE or a recipe 'tune:' section")
     failures = cfg.get("failures") or {}
-    delta_z = failures.get("delta_z")
-    if isinstance(delta_z, (int, float)) and delta_z > 0:
+    candidates = cfg.get("candidates") or {}
+    # δ_z acts on sampling only through the candidates' rejection; elsewhere it is the repeat-failure metric's
+    # radius, which a search must not move. The rejection's own radius, where the section gives one, is that key.
+    key = "candidates.delta_z" if "delta_z" in candidates else "failures.delta_z"
+    delta_z = candidates.get("delta_z", failures.get("delta_z"))
+    if candidates.get("reject", True) and candidates and isinstance(delta_z, (int, float)) and delta_z > 0:
         low, high = delta_z / DEFAULT_SPREAD, delta_z * DEFAULT_SPREAD
         if failures.get("feature") != LEARNED:
             high = min(high, 4.0)
-        params.append(Param("failures.delta_z", "float", low=low, high=max(high, low), log=True))
-    if cfg.get("candidates"):
+        params.append(Param(key, "float", low=low, high=max(high, low), log=True))
+    if candidates:
         params.append(Param("candidates.count", "choice", choices=tuple(DEFAULT_CANDIDATES)))
     sampler = cfg.get("sampler") or {}
     if sampler.get("type") in ("dpm_solver", "ddim", "euler", "heun") and "steps" in sampler:
