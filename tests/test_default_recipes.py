@@ -24,16 +24,17 @@ def test_reproduce_without_recipes_plans_every_paper_task(tmp_path, capsys):
 
 
 def test_few_step_tasks_keep_their_recovery_synthesis_and_a_ddpm_twin():
-    """DO, BP and OP sample with DPM-Solver++(2M) at 16 steps while their recovery data is still synthesized
-    with 100-step DDPM (so the experts train as the paper's setting does); each ``*_ddpm.yaml`` is that recipe
-    with the paper's sampler, and nothing else changed."""
+    """DO, BP and OP sample with DPM-Solver++(2M) at 16 steps (OP at quick size: 8, with 16 candidates) while
+    their recovery data is still synthesized with 100-step DDPM (so the experts train as the paper's setting
+    does); each ``*_ddpm.yaml`` is that recipe with the paper's sampler, and nothing else changed."""
     from ccdp.config.load import load_recipe
 
     root = Path(default_recipes_dir())
     for task in ("door_opening", "button_pressing", "object_packing"):
         for quick in (False, True):
             shipped = load_recipe(root / task / "ccdp.yaml", quick=quick)
-            assert shipped.sampler["type"] == "dpm_solver" and shipped.sampler["steps"] == 16
+            steps = 8 if (task, quick) == ("object_packing", True) else 16
+            assert shipped.sampler["type"] == "dpm_solver" and shipped.sampler["steps"] == steps
             assert shipped.experts["recovery"]["data"]["sampler"]["type"] == "ddpm"
             paper = load_recipe(root / task / "ccdp_ddpm.yaml", quick=quick)
             assert paper.sampler["type"] == "ddpm" and "steps" not in paper.sampler

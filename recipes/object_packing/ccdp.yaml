@@ -10,5 +10,13 @@
 extends: ccdp_set.yaml
 method: ccdp
 candidates: {count: 16, reject: false, keep: likely, expert: graph, when: always}
-quick:
-  candidates: {count: 8}   # val 97 against 100 with 16, at 56 % of the evaluation time (docs/results/history.md)
+quick:   # `ccdp tune` on training seed 1's quick run (val 0.54 hand-set), 15 trials; checked on the other seeds' val:
+         # 99 / 98 (50 scenarios) / 95 against 98 / 54 / 82 (docs/results/history.md). At quick size the state
+         # expert at full weight carries its interpolation into every chunk; 16 candidates at 8 steps cost about
+         # as much as 8 at 16.
+  graph:
+    terms:
+      - {expert: state, weight: 0.463}
+      - {expert: recovery, weight: {value: 0.0, after_failure: 0.973}}
+  candidates: {count: 16}
+  sampler: {type: dpm_solver, steps: 8}

@@ -3,3 +3,5 @@
 extends: ccdp.yaml
 method: ccdp_ddpm
 sampler: {type: ddpm}   # another type: replaces the base's sampler
+quick:
+  sampler: {type: ddpm}   # over the quick section's DPM-Solver++ at 8 steps too
