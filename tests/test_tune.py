@@ -66,6 +66,10 @@ def test_default_space_of_a_ccdp_graph(study):
     assert (own[1].key, own[1].low, own[1].high) == ("candidates.delta_z", 0.1, 1.6)
     kept = default_space({"graph": graph, "failures": {"delta_z": 2.0}, "candidates": {"count": 8, "reject": False}})
     assert [p.key for p in kept] == ["graph.terms[0].weight", "candidates.count"]
+    # the recipe's own count and step count join the default choices: the hand-set recipe is a point of the space
+    odd = default_space({"graph": graph, "candidates": {"count": 6, "reject": False},
+                         "sampler": {"type": "ddim", "steps": 10}})
+    assert [p.choices for p in odd[1:]] == [(2, 4, 6, 8, 16), (8, 10, 16, 32)]
 
 
 def test_trials_table_and_the_hand_set_trial(study):

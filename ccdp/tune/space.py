@@ -173,7 +173,9 @@ def default_space(cfg: Mapping) -> list[Param]:
       (capped at 4, the largest squared distance in [-1, 1]², except for a learned key feature, whose units have
       no range), when the candidates reject: elsewhere δ_z changes no sample, only the repeat-failure metric;
     - ``candidates.count`` over {2, 4, 8, 16}, when the recipe draws candidates;
-    - ``sampler.steps`` over {8, 16, 32}, when its sampler takes a step count (DPM-Solver++, DDIM, Euler, Heun).
+    - ``sampler.steps`` over {8, 16, 32}, when its sampler takes a step count (DPM-Solver++, DDIM, Euler, Heun);
+
+    each choice with the recipe's own value added, so that the hand-set recipe is in the space (trial 0).
 
     Refused (a :class:`CCDPError`) when the graph has no weighted term: a plain policy has nothing to combine.
     """
@@ -207,11 +209,19 @@ def default_space(cfg: Mapping) -> list[Param]:
             high = min(high, 4.0)
         params.append(Param(key, "float", low=low, high=max(high, low), log=True))
     if candidates:
-        params.append(Param("candidates.count", "choice", choices=tuple(DEFAULT_CANDIDATES)))
+        params.append(Param("candidates.count", "choice", choices=_with(DEFAULT_CANDIDATES, candidates.get("count"))))
     sampler = cfg.get("sampler") or {}
     if sampler.get("type") in ("dpm_solver", "ddim", "euler", "heun") and "steps" in sampler:
-        params.append(Param("sampler.steps", "choice", choices=tuple(DEFAULT_STEPS)))
+        params.append(Param("sampler.steps", "choice", choices=_with(DEFAULT_STEPS, sampler["steps"])))
     return params
+
+
+def _with(defaults: list[int], hand_set: Any) -> tuple:
+    """The default choices and the recipe's own value among them, so that the hand-set recipe is a point of the
+    space (a study's trial 0)."""
+    if isinstance(hand_set, int) and not isinstance(hand_set, bool) and hand_set > 0:
+        return tuple(sorted({*defaults, hand_set}))
+    return tuple(defaults)
 
 
 def _around(key: str, value: float) -> Param:
