@@ -8,3 +8,11 @@ experts: {recovery: {data: {feature: learned, delta_z: 1.0}}}
 failures: {feature: learned, delta_z: 1.0}
 quick:
   experts: {recovery: {data: {feature: learned, delta_z: 1.0}}}
+  # its own sampling side, from `ccdp tune` on training seed 2's learned run (val 0.74 -> 1.00): the one ccdp.yaml
+  # tuned with the hand-given feature leaves that run at 40 (docs/results/history.md)
+  graph:
+    terms:
+      - {expert: state, weight: 0.266}
+      - {expert: recovery, weight: {value: 0.0, after_failure: 1.59}}
+  candidates: {count: 8}
+  sampler: {steps: 32}
