@@ -275,3 +275,13 @@ def data_sources(spec: dict) -> list[dict]:
     data = spec.get("data") or {"source": "demos"}
     return list(data) if isinstance(data, list) else [data]
 
+
+def keyed_sources(experts: dict[str, dict]):
+    """Every ``data`` source the experts give, as (network, its spec, the source, the source's recipe key:
+    ``experts.NET.data`` or ``experts.NET.data[i]`` for a list); an expert without ``data`` gives none."""
+    for network, spec in experts.items():
+        sources = spec.get("data")
+        listed = isinstance(sources, list)
+        for i, source in enumerate(sources if listed else [sources] if sources else []):
+            yield network, spec, source, f"experts.{network}.data" + (f"[{i}]" if listed else "")
+

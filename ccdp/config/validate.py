@@ -19,7 +19,7 @@ from ccdp.config.retype import without_retyped
 
 from ccdp.config.schema import (FAILURE, FAILURE_SET, FAILURE_SET_CONDITION, FAILURE_SET_MASK,
                                 GRAPH_EXPERT, KEY_ENCODER, MODULE_PATTERN, REGION, REQUIRED_KEYS, SECTIONS,
-                                TOP_LEVEL_KEYS, TRAIN, Recipe, TaskDims, check_section)
+                                TOP_LEVEL_KEYS, TRAIN, Recipe, TaskDims, check_section, keyed_sources)
 
 from ccdp.config.validate_experts import check_architectures, validate_experts
 from ccdp.config.validate_recovery import check_recovery_samplers, recovery_defaults
@@ -329,18 +329,14 @@ def _check_synthesis_memory(out: dict, dims: TaskDims) -> None:
     conditions: refused when they would take more than half of this machine's memory."""
     row = (out["horizon"]["predict"] * dims.action_dim + sum(dims.conditions.values())) * 4
     budget = machine_memory() // 2
-    for network, spec in out["experts"].items():
-        sources = spec.get("data")
-        listed = isinstance(sources, list)
-        for i, source in enumerate(sources if listed else [sources] if sources else []):
-            if source.get("source") != "recovery":
-                continue
-            rows = source["states"] * source["actions_per_state"] * source.get("sets_per_state", 1)
-            if rows * row > budget:
-                key = f"experts.{network}.data" + (f"[{i}]" if listed else "")
-                raise RecipeError(f"too large for this machine: {rows} synthesized rows of {row} bytes need "
+    for _, _, source, key in keyed_sources(out["experts"]):
+        if source.get("source") != "recovery":
+            continue
+        rows = source["states"] * source["actions_per_state"] * source.get("sets_per_state", 1)
+        if rows * row > budget:
+            raise RecipeError(f"too large for this machine: {rows} synthesized rows of {row} bytes need "
                                   f"{gib(rows * row)}, more than half its memory ({gib(budget)})",
-                                  key=f"{key}.states")
+                              key=f"{key}.states")
 
 
 def _check_quick(cfg: dict, source: str | None) -> dict:

@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from ccdp.config.schema import FAILURE_SET_CONDITION, OBSERVATION
+from ccdp.config.schema import FAILURE_SET_CONDITION, OBSERVATION, keyed_sources
 from ccdp.errors import RecipeError
 
 
@@ -22,34 +22,28 @@ def recovery_defaults(experts: dict[str, dict], graph: Any, failures: dict) -> N
     networks that synthesize each other's data (a shared network may use views of itself)."""
     observation_only = [e for e, spec in experts.items() if spec.get("conditions") == [OBSERVATION]]
     needs: dict[str, set[str]] = {}
-    for network, spec in experts.items():
-        sources = spec.get("data")
-        if sources is None:
+    for network, spec, source, key in keyed_sources(experts):
+        if source["source"] != "recovery":
             continue
-        listed = isinstance(sources, list)
-        for i, source in enumerate(sources if listed else [sources]):
-            if source["source"] != "recovery":
-                continue
-            key = f"experts.{network}.data" + (f"[{i}]" if listed else "")
-            feature = source.setdefault("feature", failures["feature"])
-            if feature != failures["feature"]:
-                raise RecipeError(f"must match failures.feature ({failures['feature']!r}): the failure memory "
-                                  f"records one key feature, got {feature!r}", key=f"{key}.feature")
-            defaults = {"prior": _base_expert(graph),
-                        "state": observation_only[0] if len(observation_only) == 1 else None}
-            for role in ("prior", "state"):
-                if role not in source:
-                    if defaults[role] is None:
-                        why = ("the graph's base is not one expert" if role == "prior" else
-                               f"{len(observation_only)} experts are conditioned exactly on [observation]")
-                        raise RecipeError(f"name the {role} expert ({why})", key=f"{key}.{role}")
-                    source[role] = defaults[role]
-                if source[role] not in experts:
-                    raise RecipeError(f"no expert {source[role]!r}", key=f"{key}.{role}")
-                if source[role] == network:
-                    raise RecipeError("an expert cannot synthesize its own training data", key=f"{key}.{role}")
-                needs.setdefault(network, set()).add(experts[source[role]].get("from", source[role]))
-            _check_set_source(network, spec, source, failures, key)
+        feature = source.setdefault("feature", failures["feature"])
+        if feature != failures["feature"]:
+            raise RecipeError(f"must match failures.feature ({failures['feature']!r}): the failure memory "
+                              f"records one key feature, got {feature!r}", key=f"{key}.feature")
+        defaults = {"prior": _base_expert(graph),
+                    "state": observation_only[0] if len(observation_only) == 1 else None}
+        for role in ("prior", "state"):
+            if role not in source:
+                if defaults[role] is None:
+                    why = ("the graph's base is not one expert" if role == "prior" else
+                           f"{len(observation_only)} experts are conditioned exactly on [observation]")
+                    raise RecipeError(f"name the {role} expert ({why})", key=f"{key}.{role}")
+                source[role] = defaults[role]
+            if source[role] not in experts:
+                raise RecipeError(f"no expert {source[role]!r}", key=f"{key}.{role}")
+            if source[role] == network:
+                raise RecipeError("an expert cannot synthesize its own training data", key=f"{key}.{role}")
+            needs.setdefault(network, set()).add(experts[source[role]].get("from", source[role]))
+        _check_set_source(network, spec, source, failures, key)
     _check_acyclic(needs)
 
 
@@ -101,13 +95,10 @@ def check_recovery_samplers(experts: dict[str, dict], schedule) -> None:
     """A recovery source's own ``sampler`` (if any) must be one the recipe's noise schedule can drive."""
     from ccdp.diffusion import build_sampler
 
-    for network, spec in experts.items():
-        sources = spec.get("data")
-        listed = isinstance(sources, list)
-        for i, source in enumerate(sources if listed else [sources] if sources else []):
-            if "sampler" in source:
-                key = f"experts.{network}.data" + (f"[{i}]" if listed else "") + ".sampler"
-                try:
-                    build_sampler(source["sampler"], schedule)
-                except RecipeError as error:
-                    raise RecipeError(error.message, key=key + (error.key or "").removeprefix("sampler")) from None
+    for _, _, source, key in keyed_sources(experts):
+        if "sampler" in source:
+            try:
+                build_sampler(source["sampler"], schedule)
+            except RecipeError as error:
+                raise RecipeError(error.message, key=f"{key}.sampler" + (error.key or "").removeprefix("sampler")) \
+                    from None
