@@ -10,8 +10,8 @@
 extends: ccdp_set.yaml
 method: ccdp
 candidates: {count: 16, reject: false, keep: likely, expert: graph, when: always}
-quick:   # `ccdp tune` on training seed 1's quick run (val 0.54 hand-set), 15 trials; checked on the other seeds' val:
-         # 99 / 98 (50 scenarios) / 95 against 98 / 54 / 82 (docs/results/history.md). At quick size the state
+quick:   # `ccdp tune` on training seed 1's quick run, 15 trials: val 0.54 -> 0.98 (50 scenarios); checked on seeds 0
+         # and 2's val: 99 / 95 against 98 / 82 (docs/results/history.md). At quick size the state
          # expert at full weight carries its interpolation into every chunk; 16 candidates at 8 steps cost about
          # as much as 8 at 16.
   graph:
