@@ -203,7 +203,7 @@ def default_space(cfg: Mapping) -> list[Param]:
     # radius, which a search must not move. The rejection's own radius, where the section gives one, is that key.
     key = "candidates.delta_z" if "delta_z" in candidates else "failures.delta_z"
     delta_z = candidates.get("delta_z", failures.get("delta_z"))
-    if candidates.get("reject", True) and candidates and isinstance(delta_z, (int, float)) and delta_z > 0:
+    if candidates and candidates.get("reject", True) and isinstance(delta_z, (int, float)) and delta_z > 0:
         low, high = delta_z / DEFAULT_SPREAD, delta_z * DEFAULT_SPREAD
         if failures.get("feature") != LEARNED:
             high = min(high, 4.0)
