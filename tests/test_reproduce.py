@@ -240,22 +240,48 @@ def test_videos_are_added_to_a_finished_reproduction(reference, recipes, tmp_pat
     assert files(out, RESULTS) == {k: v for k, v in before.items() if k in RESULTS}
 
 
-def test_tasks_in_two_processes_give_what_one_process_gives(recipes, tmp_path):
-    """--jobs 2 runs reach2d and button_pressing side by side (one thread each here): the same results JSON,
-    report and stage list as --jobs 1 at that thread count."""
+def test_chains_in_two_processes_give_what_one_process_gives(recipes, tmp_path):
+    """--jobs 2 runs reach2d's DP and CCDP (one chain: CCDP reuses DP's state expert) beside its DP* (another),
+    one thread each here, on one set of demonstrations recorded first: the same results JSON, report and stage
+    list as --jobs 1 at that thread count, and the shared expert trained once."""
     outs, outputs = {}, {}
     for jobs in ("1", "2"):
         outs[jobs] = tmp_path / f"jobs{jobs}"
-        done = run([sys.executable, "-m", "ccdp", "reproduce", "--tasks", "reach2d,button_pressing", "--methods",
-                    "dp,ccdp", "--recipes", str(recipes), "--out", str(outs[jobs]), "--jobs", jobs])
+        done = run(command(recipes, outs[jobs], "--methods", "dp,dp_star,ccdp", "--jobs", jobs))
         assert done.returncode == 0, done.stdout + done.stderr
         outputs[jobs] = done.stdout
-    names = [*REPORT, *(f"{t}/{m}/seed0/results.json" for t in ("reach2d", "button_pressing") for m in ("dp", "ccdp"))]
+    names = [*REPORT, *(f"reach2d/{m}/seed0/results.json" for m in ("dp", "dp_star", "ccdp"))]
     assert files(outs["2"], names) == files(outs["1"], names)
-    assert "2 tasks in 2 processes at once, 1 torch thread(s) each" in outputs["2"]
+    assert "2 chains of runs in 2 processes at once, 1 torch thread(s) each" in outputs["2"]
+    for output in outputs.values():
+        assert "reach2d/ccdp/seed0: reusing expert 'state' from reach2d/dp/seed0" in output
     stages = {jobs: {what: sorted(v) for what, v in json.loads((out / "timings.json").read_text()).items()}
               for jobs, out in outs.items()}
     assert stages["2"] == stages["1"]  # both processes' stages, merged into one file
+    assert len([what for what in stages["2"] if "/demos/" in what]) == 1  # recorded once, before the chains
+
+
+def test_the_quick_runs_split_into_chains_that_share_no_training():
+    """The shipped quick plan of object packing and button pressing: each CCDP run is chained to the DP run whose
+    state expert it reuses (and BP's compute-matched DP to DP, whose policy it reuses); each DP* stands apart.
+    No network of one chain could be cached from another, and a chain counts a network its runs share once."""
+    from pathlib import Path
+
+    from ccdp.reproduce.jobs import plan_jobs
+    from ccdp.reproduce.scheduler import chain_work, chains, network_keys, training_work
+
+    jobs = plan_jobs(Path("runs/quick"), tasks=["object_packing", "button_pressing"], methods=None, quick=True,
+                     seed=0, recipes=Path(__file__).parents[1] / "recipes", train_seeds=[0])  # plans only
+    found = chains(jobs)
+    assert [[j.label.rsplit("/", 1)[0] for j in c] for c in found] == [
+        ["object_packing/dp", "object_packing/ccdp"], ["object_packing/dp_star"],
+        ["button_pressing/dp", "button_pressing/dp_candidates", "button_pressing/ccdp"],
+        ["button_pressing/dp_star", "button_pressing/dp_star_candidates"]]
+    keys = [{k for j in c for k in network_keys(j).values()} for c in found]
+    assert all(not keys[a] & keys[b] for a in range(len(keys)) for b in range(a + 1, len(keys)))
+    op = found[0]
+    assert chain_work(op) < sum(training_work(j) for j in op)  # the state expert once
+    assert chain_work(op) == training_work(op[1])  # CCDP trains all the DP trains, and more
 
 
 @pytest.mark.parametrize("jobs", ["0", "two"])

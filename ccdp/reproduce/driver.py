@@ -31,6 +31,7 @@ and CPU seconds.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from pathlib import Path
 
@@ -47,7 +48,7 @@ from ccdp.reproduce.jobs import (
     same_recipe,
 )
 from ccdp.reproduce.report import sort_results, write_report
-from ccdp.reproduce.scheduler import run_in_processes
+from ccdp.reproduce.scheduler import chain_work, chains, run_in_processes, torch_threads
 from ccdp.reproduce.stage_times import StageTimes
 from ccdp.util.files import write_json
 
@@ -157,8 +158,9 @@ def reproduce(out: str | Path, *, tasks: list[str] | None = None, methods: list[
               device=None, workers: int = 1, videos: bool = False, jobs: int = 1) -> list[dict]:
     """Run (or continue) the reproduction into ``out``; returns the results dicts (each with ``train_seed``).
 
-    ``jobs``: tasks run in that many processes at once (a task's runs stay in one process, in order, so its
-    demonstrations and shared experts are made once; no more processes than tasks), each with
+    ``jobs``: runs in that many processes at once. The demonstrations are recorded first; then the runs go in
+    chains that share no training (:func:`ccdp.reproduce.scheduler.chains`: a chain's runs stay in one process,
+    in order, so a network two of them share is trained once), largest training first, each process with
     ``torch threads // processes`` threads (at least one). Results equal those of ``jobs=1`` at the same
     threads per process: ``jobs=2`` on two cores equals ``OMP_NUM_THREADS=1`` with ``jobs=1``.
     """
@@ -180,7 +182,7 @@ def reproduce(out: str | Path, *, tasks: list[str] | None = None, methods: list[
     else:
         for job in planned:
             check_resumable(job)
-    groups = [[j for j in planned if j.task == t] for t in dict.fromkeys(j.task for j in planned)]
+    groups = chains(planned)
     processes = 1 if int(jobs) == 1 else min(int(jobs), len(groups))
     started = time.perf_counter()
     options = {"out": out, "seed": seed, "device": device, "workers": int(workers),
@@ -188,8 +190,15 @@ def reproduce(out: str | Path, *, tasks: list[str] | None = None, methods: list[
     try:
         if processes == 1:
             done = [run_task_jobs(planned, progress=progress, **options)]
-        else:
-            done = run_in_processes(run_task_jobs, groups, processes, options)
+        else:  # the demonstrations first, so that chains of one task wait for none; then the chains
+            print(f"{len(groups)} chains of runs in {processes} processes at once, "
+                  f"{max(1, torch_threads() // processes)} torch thread(s) each", flush=True)
+            firsts = list({demos_dir(out, j.recipe): j for j in planned}.values())
+            recorded, done = run_in_processes(
+                [(record_demos, [[j] for j in firsts], [float(j.recipe.plan.demos.episodes) for j in firsts]),
+                 (functools.partial(run_task_jobs, record_fresh=False), groups, [chain_work(g) for g in groups])],
+                processes, options)
+            done = [([], now) for now in recorded] + done
     except KeyboardInterrupt:
         print(f"interrupted: what is finished is kept in {out}; the same command resumes", flush=True)
         raise
@@ -201,14 +210,25 @@ def reproduce(out: str | Path, *, tasks: list[str] | None = None, methods: list[
     return results
 
 
+def record_demos(jobs: list[Job], *, out: Path, overwrite: bool = False, progress: bool = True, **_) -> list:
+    """The demonstrations ``jobs`` ask for, recorded unless this reproduction has them (``overwrite``: recorded
+    again); returns what this process did (stage, status)."""
+    times = StageTimes(out)
+    fresh = {demos_dir(out, job.recipe) for job in jobs} if overwrite else None
+    for job in jobs:
+        task_demos(out, job.recipe, times, progress, fresh)
+    return times.now
+
+
 def run_task_jobs(jobs: list[Job], *, out: Path, seed: int, device, workers: int, video_seed: int | None,
-                  progress: bool = True, overwrite: bool = False) -> tuple[list[dict], list]:
+                  progress: bool = True, overwrite: bool = False, record_fresh: bool = True) -> tuple[list[dict], list]:
     """Run ``jobs`` in order in this process; returns their results and what this process did (stage, status).
-    ``overwrite``: every job's run and demonstrations are redone, each replaced whole when complete."""
+    ``overwrite``: every job's run and demonstrations are redone, each replaced whole when complete (the
+    demonstrations not again where ``record_fresh`` is False: :func:`record_demos` redid them)."""
     from ccdp.evaluate.metrics import summary_line
 
     times, cache, results = StageTimes(out), ExpertCache(), []
-    fresh_demos = {demos_dir(out, job.recipe) for job in jobs} if overwrite else None
+    fresh_demos = {demos_dir(out, job.recipe) for job in jobs} if overwrite and record_fresh else None
     for job in jobs:
         if not progress:  # no bars (task processes side by side): one line as each run starts
             print(f"{job.label}: started", flush=True)

@@ -1,8 +1,12 @@
-"""Tasks spread over processes, the largest training first, torch's threads shared out among them."""
+"""Runs spread over processes: the planned runs split into chains that share no training, the chains run
+largest training first, torch's threads shared out among the processes."""
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
+from pathlib import Path
 from collections.abc import Callable
 
 from ccdp.experts.set_recovery import DEFAULT_SET_HIDDEN
@@ -14,26 +18,88 @@ def default_jobs() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
+def chains(jobs: list[Job]) -> list[list[Job]]:
+    """``jobs`` split into chains that share nothing but their demonstrations, each chain in the order of ``jobs``,
+    the chains in the order of their first run.
+
+    Two runs are in one chain when a network of one could be a network of the other: the recipe's share of
+    their training records (:attr:`ccdp.config.plan.NetworkPlan.record`: spec, training settings, seeds,
+    schedule, synthesis) and those of the networks it depends on are equal, on the same demonstrations. The
+    expert cache of the process that runs a chain then trains such a network once, as in one process; runs of
+    different chains train nothing alike, so they may run side by side."""
+    parent = list(range(len(jobs)))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    owner: dict[str, int] = {}
+    for i, job in enumerate(jobs):
+        for key in network_keys(job).values():
+            j = owner.setdefault(key, i)
+            parent[root(i)] = root(j)
+    grouped: dict[int, list[Job]] = {}
+    for i, job in enumerate(jobs):
+        grouped.setdefault(root(i), []).append(job)
+    return list(grouped.values())
+
+
+def network_keys(job: Job) -> dict[str, str]:
+    """Each network of a run -> a hash of its demonstrations' folder name, the recipe's share of its training
+    record and its dependencies' keys: networks of equal keys are the candidates for the expert cache."""
+    from ccdp.reproduce.jobs import demos_dir
+
+    plan, keys = job.recipe.plan, {}
+    demos = demos_dir(Path(), job.recipe).as_posix()  # the task and the request, not where OUT is
+
+    def key(name: str) -> str:
+        if name not in keys:
+            net = plan.networks[name]
+            payload = json.dumps({"demos": demos, "record": net.record,
+                                  "depends": [key(d) for d in sorted(net.dependencies)]}, sort_keys=True, default=str)
+            keys[name] = hashlib.sha256(payload.encode()).hexdigest()
+        return keys[name]
+
+    return {name: key(name) for name in plan.networks}
+
+
+def chain_work(chain: list[Job]) -> float:
+    """:func:`training_work` of a chain, each network its runs share counted once."""
+    seen, work = set(), 0.0
+    for job in chain:
+        for name, key in network_keys(job).items():
+            if key not in seen:
+                seen.add(key)
+                work += network_work(job, name)
+    return work
+
+
 def training_work(job: Job) -> float:
     """A rough size of a run's training, to start the largest tasks first: Σ over its networks of optimizer
     steps × batch size × Σ_l hidden_l · hidden_{l+1} (the hidden layers' multiply-adds), plus, for a
     ``set_mlp`` or ``set_unet`` expert, its φ's two set_hidden² layers on the (set_size + 1) / 2 slots a synthesized set fills
     on average (quick BP: 3× its trunk), and for a ``unet`` (or ``set_unet``'s trunk) its convolutions (:func:`_unet_width`). Evaluation and synthesis are left out, so it only orders tasks whose
     trainings differ a lot."""
-    plan, work = job.recipe.plan, 0.0
-    for net in plan.networks.values():
-        spec, batch = net.spec, int(net.train["batch_size"])
-        steps = net.steps(plan.demos.episodes)  # rows ≈ episodes: an order of magnitude is enough here
-        if spec.get("type") in ("unet", "set_unet"):
-            width = _unet_width(spec, plan.recipe.horizon.predict)
-        else:
-            hidden = [int(h) for h in spec.get("hidden", [256])]
-            width = sum(a * b for a, b in zip(hidden, hidden[1:])) or hidden[0] ** 2
-        if spec.get("type") in ("set_mlp", "set_unet"):
-            filled = (int((spec.get("data") or {}).get("set_size", 1)) + 1) / 2
-            width += filled * 2 * int(spec.get("set_hidden", DEFAULT_SET_HIDDEN)) ** 2
-        work += float(steps) * batch * width
-    return work
+    return sum(network_work(job, name) for name in job.recipe.plan.networks)
+
+
+def network_work(job: Job, name: str) -> float:
+    """One network's share of :func:`training_work`."""
+    plan = job.recipe.plan
+    net = plan.networks[name]
+    spec, batch = net.spec, int(net.train["batch_size"])
+    steps = net.steps(plan.demos.episodes)  # rows ≈ episodes: an order of magnitude is enough here
+    if spec.get("type") in ("unet", "set_unet"):
+        width = _unet_width(spec, plan.recipe.horizon.predict)
+    else:
+        hidden = [int(h) for h in spec.get("hidden", [256])]
+        width = sum(a * b for a, b in zip(hidden, hidden[1:])) or hidden[0] ** 2
+    if spec.get("type") in ("set_mlp", "set_unet"):
+        filled = (int((spec.get("data") or {}).get("set_size", 1)) + 1) / 2
+        width += filled * 2 * int(spec.get("set_hidden", DEFAULT_SET_HIDDEN)) ** 2
+    return float(steps) * batch * width
 
 
 #: a temporal UNet's optimizer step costs about this many times an MLP step of as many multiply-adds on a CPU
@@ -50,23 +116,30 @@ def _unet_width(spec, length: int) -> float:
     return UNET_CPU_FACTOR * macs
 
 
-def run_in_processes(run_task: Callable, groups: list[list[Job]], jobs: int, options: dict) -> list:
-    """``run_task(group, progress=False, **options)`` for each task's runs, in a process of a pool of ``jobs`` (spawned: no forked torch or MuJoCo state).
+def run_in_processes(stages: list[tuple[Callable, list, list[float]]], jobs: int, options: dict) -> list[list]:
+    """Each stage ``(run, groups, sizes)`` after the one before: ``run(group, progress=False, **options)`` for
+    each group, in a pool of ``jobs`` processes (spawned: no forked torch or MuJoCo state) shared by the stages.
 
-    The tasks are submitted largest training first (:func:`training_work`), so that a long task does not
-    start last and run alone; the results keep the tasks' order."""
+    A stage's groups are submitted largest ``size`` first, so that a long one does not start last and run
+    alone; each stage's results keep its groups' order."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    import torch
-
-    threads = max(1, torch.get_num_threads() // jobs)
-    print(f"{len(groups)} tasks in {jobs} processes at once, {threads} torch thread(s) each", flush=True)
+    threads = max(1, torch_threads() // jobs)
+    done = []
     with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
                              initializer=_task_process, initargs=(threads,)) as pool:
-        by_size = sorted(range(len(groups)), key=lambda g: -sum(training_work(j) for j in groups[g]))
-        futures = {g: pool.submit(run_task, groups[g], progress=False, **options) for g in by_size}
-        return [futures[g].result() for g in range(len(groups))]
+        for run, groups, sizes in stages:
+            by_size = sorted(range(len(groups)), key=lambda g: -sizes[g])
+            futures = {g: pool.submit(run, groups[g], progress=False, **options) for g in by_size}
+            done.append([futures[g].result() for g in range(len(groups))])
+    return done
+
+
+def torch_threads() -> int:
+    import torch
+
+    return torch.get_num_threads()
 
 
 def _task_process(threads: int) -> None:
