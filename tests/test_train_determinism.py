@@ -80,3 +80,37 @@ def test_two_one_step_trainings_write_identical_checkpoints(tmp_path, demos, var
         assert any(bool(m.abs().sum() > 0) for m in moments), name  # the moments hold the step's gradients
         assert_same(a["train_state"], b["train_state"], f"{name}/train_state")
         assert_same(a["state_dict"], b["state_dict"], f"{name}/state_dict")
+
+
+ISA_PROBE = """
+import os, torch
+import ccdp
+print(os.environ.get("DNNL_MAX_CPU_ISA"), os.environ.get("ONEDNN_MAX_CPU_ISA"))
+torch.manual_seed(0)
+conv = torch.nn.Conv1d(64, 64, 3, padding=1)
+y = conv(torch.randn(256, 64, 8))
+y.square().sum().backward()
+print(y.double().sum().item().hex(), conv.weight.grad.double().sum().item().hex())
+"""
+
+
+def _probe(**isa):
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k not in ("DNNL_MAX_CPU_ISA", "ONEDNN_MAX_CPU_ISA")}
+    done = subprocess.run([sys.executable, "-c", ISA_PROBE], env={**env, **isa, "OMP_NUM_THREADS": "1"},
+                          capture_output=True, text=True, timeout=120, check=True)
+    return done.stdout.splitlines()
+
+
+def test_importing_ccdp_caps_onednn_at_avx2_unless_the_user_chose():
+    """ccdp caps oneDNN (torch's CPU convolutions) at AVX2, so that a seed trains the same UNet on CPUs with
+    and without AVX-512; imported after torch, the cap still holds at the first convolution (the bits equal
+    those of a process started with the cap). A cap the user set, under either name, is left as it is."""
+    capped, chosen = _probe(), _probe(DNNL_MAX_CPU_ISA="AVX2")
+    assert capped[0] == "AVX2 None" and chosen[0] == "AVX2 None"
+    assert capped[1] == chosen[1]
+    assert _probe(ONEDNN_MAX_CPU_ISA="ALL")[0] == "None ALL"
+    assert _probe(DNNL_MAX_CPU_ISA="ALL")[0] == "ALL None"
