@@ -7,3 +7,12 @@ extends: ccdp.yaml
 method: ccdp_learned
 experts: {recovery: {data: {feature: learned, delta_z: 8.0}}}
 failures: {feature: learned, delta_z: 8.0}
+quick:   # its own sampling side, from `ccdp tune` on training seed 0's learned run, 40 trials on 200 val scenarios
+         # (0.94 -> 1.00); checked on seeds 1 and 2's val: 99 / 97 against 97 / 97 (docs/results/history.md)
+  graph:
+    terms:
+      - {expert: state, weight: 0.287}
+      - {expert: recovery, weight: {value: 0.0, after_failure: 1.93}}
+  failures: {delta_z: 8.6}
+  candidates: {count: 8}
+  sampler: {steps: 32}
