@@ -192,9 +192,9 @@ def build_parser() -> argparse.ArgumentParser:
                            help="only redraw results.md, results.csv and the figures from DIR's results JSON files")
     reproduce.add_argument("--recipes", metavar="DIR", help="recipes folder (default: the repository's recipes/)")
     reproduce.add_argument("--jobs", default="auto", metavar="J",
-                           help="tasks run in J processes at once (no more than tasks), torch's threads shared out among "
-                                "them; results equal --jobs 1 at the same threads per process (default auto: one "
-                                "per CPU core)")
+                           help="runs go to J processes at once, in chains that share no training (a CCDP run with the DP "
+                                "run whose state expert it reuses), torch's threads shared out among them; results "
+                                "equal --jobs 1 at the same threads per process (default auto: one per CPU core)")
     _add_device(reproduce)
     _add_workers(reproduce)
     reproduce.set_defaults(handler=cli_reproduce)

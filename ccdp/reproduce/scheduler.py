@@ -3,11 +3,13 @@ largest training first, torch's threads shared out among the processes."""
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
-from pathlib import Path
+import sys
 from collections.abc import Callable
+from pathlib import Path
 
 from ccdp.experts.set_recovery import DEFAULT_SET_HIDDEN
 from ccdp.reproduce.jobs import Job
@@ -77,10 +79,10 @@ def chain_work(chain: list[Job]) -> float:
 
 
 def training_work(job: Job) -> float:
-    """A rough size of a run's training, to start the largest tasks first: Σ over its networks of optimizer
+    """A rough size of a run's training, to start the largest chains first: Σ over its networks of optimizer
     steps × batch size × Σ_l hidden_l · hidden_{l+1} (the hidden layers' multiply-adds), plus, for a
     ``set_mlp`` or ``set_unet`` expert, its φ's two set_hidden² layers on the (set_size + 1) / 2 slots a synthesized set fills
-    on average (quick BP: 3× its trunk), and for a ``unet`` (or ``set_unet``'s trunk) its convolutions (:func:`_unet_width`). Evaluation and synthesis are left out, so it only orders tasks whose
+    on average (quick BP: 3× its trunk), and for a ``unet`` (or ``set_unet``'s trunk) its convolutions (:func:`_unet_width`). Evaluation and synthesis are left out, so it only orders chains whose
     trainings differ a lot."""
     return sum(network_work(job, name) for name in job.recipe.plan.networks)
 
@@ -121,19 +123,48 @@ def run_in_processes(stages: list[tuple[Callable, list, list[float]]], jobs: int
     each group, in a pool of ``jobs`` processes (spawned: no forked torch or MuJoCo state) shared by the stages.
 
     A stage's groups are submitted largest ``size`` first, so that a long one does not start last and run
-    alone; each stage's results keep its groups' order."""
+    alone; each stage's results keep its groups' order. A Ctrl-C (or a failed group) stops the other
+    processes as a Ctrl-C in each would (:func:`_stop`); a process whose parent dies is killed with it
+    (:func:`_task_process`), so nothing keeps writing into OUT after the command is gone."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
     threads = max(1, torch_threads() // jobs)
     done = []
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
-                             initializer=_task_process, initargs=(threads,)) as pool:
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_task_process, initargs=(threads,))
+    try:
         for run, groups, sizes in stages:
             by_size = sorted(range(len(groups)), key=lambda g: -sizes[g])
             futures = {g: pool.submit(run, groups[g], progress=False, **options) for g in by_size}
             done.append([futures[g].result() for g in range(len(groups))])
+    except BaseException:
+        _stop(pool)
+        raise
+    pool.shutdown()
     return done
+
+
+#: seconds a task process has to finish its optimizer step and write its in-progress checkpoint after a Ctrl-C
+STOP_GRACE_S = 60.0
+
+
+def _stop(pool) -> None:
+    """Cancel what has not started, send each task process the SIGINT a terminal's Ctrl-C would (training stops at
+    the end of its optimizer step and keeps an in-progress checkpoint), then kill the ones still running after
+    :data:`STOP_GRACE_S`."""
+    import multiprocessing
+    import signal
+
+    pool.shutdown(wait=False, cancel_futures=True)
+    children = multiprocessing.active_children()
+    for child in children:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(child.pid, signal.SIGINT)
+    for child in children:
+        child.join(STOP_GRACE_S)
+        if child.is_alive():
+            child.kill()
 
 
 def torch_threads() -> int:
@@ -144,6 +175,12 @@ def torch_threads() -> int:
 
 def _task_process(threads: int) -> None:
     import torch
+
+    if sys.platform.startswith("linux"):  # killed with the command (PR_SET_PDEATHSIG), not left writing into OUT
+        import ctypes
+        import signal
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)
 
     os.environ["OMP_NUM_THREADS"] = str(threads)  # evaluation worker processes (--workers) inherit it
     torch.set_num_threads(threads)
