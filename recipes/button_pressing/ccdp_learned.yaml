@@ -7,3 +7,12 @@ extends: ccdp.yaml
 method: ccdp_learned
 experts: {recovery: {data: {feature: learned, delta_z: 0.25}}}
 failures: {feature: learned, delta_z: 0.25}
+quick:   # its own sampling side, from `ccdp tune` on training seed 1's learned run, 29 trials (val 0.83 -> 0.92);
+         # checked on seeds 0 and 2's val: 86 / 92 against 88 / 86 (docs/results/history.md)
+  graph:
+    terms:
+      - {expert: state, weight: 1.21}
+      - {expert: recovery, weight: {value: 0.0, after_failure: 0.321}}
+  failures: {delta_z: 0.432}
+  candidates: {count: 16}
+  sampler: {steps: 32}
