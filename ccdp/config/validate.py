@@ -335,8 +335,7 @@ def _check_synthesis_memory(out: dict, dims: TaskDims) -> None:
         rows = source["states"] * source["actions_per_state"] * source.get("sets_per_state", 1)
         if rows * row > budget:
             raise RecipeError(f"too large for this machine: {rows} synthesized rows of {row} bytes need "
-                                  f"{gib(rows * row)}, more than half its memory ({gib(budget)})",
-                              key=f"{key}.states")
+                              f"{gib(rows * row)}, more than half its memory ({gib(budget)})", key=f"{key}.states")
 
 
 def _check_quick(cfg: dict, source: str | None) -> dict:

@@ -24,18 +24,7 @@ class ExpertCache:
     def keys(recipe, demos) -> dict[str, str]:
         from ccdp.train.plan import training_records
 
-        plan = recipe.plan
-        records = training_records(plan, demos)
-        keys: dict[str, str] = {}
-
-        def key(name: str) -> str:
-            if name not in keys:
-                deps = [key(d) for d in sorted(plan.networks[name].dependencies)]
-                payload = json.dumps({"record": records[name], "depends": deps}, sort_keys=True, default=str)
-                keys[name] = hashlib.sha256(payload.encode()).hexdigest()
-            return keys[name]
-
-        return {name: key(name) for name in records}
+        return network_hashes(recipe.plan, training_records(recipe.plan, demos))
 
     def register(self, job: Job, keys: dict[str, str]) -> None:
         from ccdp.runs.directory import expert_path
@@ -59,6 +48,20 @@ class ExpertCache:
                 _copy_atomic(stats, job.run / "recovery" / f"{name}.json")
             lent.append(f"'{name}' from {donor.parent.parent.relative_to(donor.parents[4]).as_posix()}")
         return lent
+
+
+def network_hashes(plan, records: dict[str, object]) -> dict[str, str]:
+    """Each network of ``plan`` -> the hash of ``records[network]`` and of its dependencies' hashes."""
+    hashes: dict[str, str] = {}
+
+    def key(name: str) -> str:
+        if name not in hashes:
+            deps = [key(d) for d in sorted(plan.networks[name].dependencies)]
+            payload = json.dumps({"record": records[name], "depends": deps}, sort_keys=True, default=str)
+            hashes[name] = hashlib.sha256(payload.encode()).hexdigest()
+        return hashes[name]
+
+    return {name: key(name) for name in records}
 
 
 def _copy_atomic(source: Path, target: Path) -> None:

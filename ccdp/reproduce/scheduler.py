@@ -4,8 +4,6 @@ largest training first, torch's threads shared out among the processes."""
 from __future__ import annotations
 
 import contextlib
-import hashlib
-import json
 import os
 import sys
 from collections.abc import Callable
@@ -49,22 +47,14 @@ def chains(jobs: list[Job]) -> list[list[Job]]:
 
 
 def network_keys(job: Job) -> dict[str, str]:
-    """Each network of a run -> a hash of its demonstrations' folder name, the recipe's share of its training
-    record and its dependencies' keys: networks of equal keys are the candidates for the expert cache."""
+    """Each network of a run -> :func:`ccdp.reproduce.cache.network_hashes` of its demonstrations' folder name and
+    the recipe's share of its training record: networks of equal keys are the candidates for the expert cache."""
+    from ccdp.reproduce.cache import network_hashes
     from ccdp.reproduce.jobs import demos_dir
 
-    plan, keys = job.recipe.plan, {}
+    plan = job.recipe.plan
     demos = demos_dir(Path(), job.recipe).as_posix()  # the task and the request, not where OUT is
-
-    def key(name: str) -> str:
-        if name not in keys:
-            net = plan.networks[name]
-            payload = json.dumps({"demos": demos, "record": net.record,
-                                  "depends": [key(d) for d in sorted(net.dependencies)]}, sort_keys=True, default=str)
-            keys[name] = hashlib.sha256(payload.encode()).hexdigest()
-        return keys[name]
-
-    return {name: key(name) for name in plan.networks}
+    return network_hashes(plan, {name: {"demos": demos, "record": net.record} for name, net in plan.networks.items()})
 
 
 def chain_work(chain: list[Job]) -> float:
