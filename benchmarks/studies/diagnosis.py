@@ -55,6 +55,12 @@ chunks come from two sources: ``demo`` (a demonstration chunk of the failed mech
 first prototype did) and ``policy`` (a chunk the run's own first-attempt policy sampled and that is
 classified to the failed mechanism, as failures occur in evaluation).
 
+Every distance is measured in the normalized action space, whatever the run's key feature: the experts get the
+failures as the failure memory records them (the chunk, or its code under ``feature: learned``), and the holes
+are measured on the chunks (``--hole-delta-z``, required for a learned feature, so that two runs with different
+features are measured alike). The ``recovery`` sampler is the graph's ``foreach`` terms alone: with a
+set-conditioned recovery expert (one term, no ``foreach``) it is the prior.
+
 BP (z = the pressed point; δ_z = squared distance in [-1, 1]², a hole of radius √δ_z / 2 in the
 unit square; failures: N uniformly random presses that missed the scene's hidden button, r = 0.125):
 - ``hole``: share of samples within δ_z of one of the N failures (target 0; the ``uniform`` row,
@@ -101,7 +107,9 @@ from ccdp.evaluate.metrics import wilson_interval
 from ccdp.config.load import load_recipe
 from ccdp.policy.assembly import build_policy
 from ccdp.runs.loading import load_run
+from ccdp.experts.key_encoder import LEARNED
 from ccdp.tasks import make_env, task_info
+from ccdp.tasks.key_features import chunk_normalizer
 
 DO_FAILURES = [1, 2, 3]
 BP_FAILURES = [1, 2, 4, 8, 16, 30]
@@ -139,7 +147,8 @@ def sub_graphs(graph: dict) -> tuple[dict, dict]:
 class Probe:
     """The run's experts, sampler and units; draws raw action chunks [M, L, d_a] from a graph."""
 
-    def __init__(self, run_dir: str, demos_dir: str | None, seed: int, overrides: tuple[str, ...] = ()):
+    def __init__(self, run_dir: str, demos_dir: str | None, seed: int, overrides: tuple[str, ...] = (),
+                 hole_delta_z: float | None = None):
         self.run = load_run(run_dir)
         if overrides:  # sampler / weights / corrector of the sampling side only: the trained experts stay
             self.run = dataclasses.replace(self.run, recipe=load_recipe(self.run.path / "recipe.yaml", overrides))
@@ -153,9 +162,19 @@ class Probe:
             "prior_state": compose(state_graph, self.run.experts, num_train_steps=schedule_steps),
         }
         self.shape = tuple(self.recipe.action_shape)
-        self.delta_z = float(self.recipe.failures["delta_z"])
+        self.feature = self.recipe.failures["feature"]
+        if self.feature not in ("action", LEARNED):
+            raise SystemExit(f"{run_dir}: key feature {self.feature!r}; this probe needs 'action' or 'learned'")
+        if hole_delta_z is None and self.feature != "action":
+            raise SystemExit(f"{run_dir}: key feature {self.feature!r}: give --hole-delta-z, the holes' squared "
+                             "radius in the normalized action space")
+        # the holes and every distance below are measured in the normalized action space, whatever the run's key
+        # feature, so that runs with different features are measured alike; δ_z is their squared radius
+        self.delta_z = float(self.recipe.failures["delta_z"] if hole_delta_z is None else hole_delta_z)
         self.max_failures = int(self.recipe.failures["max_failures"])
-        self.z_norm = self.run.normalizers.key_feature
+        self.z_norm = chunk_normalizer(self.run.normalizers.action, self.recipe.horizon.predict)
+        self.key_encoder = self.run.normalizers.key_encoder
+        self.feature_dim = self.run.normalizers.key_feature.dim
         demos_path = Path(demos_dir) if demos_dir else self.run.path / "demos"
         self.demos, _ = load_demos(demos_path, task=self.recipe.task)
         self.seed = seed
@@ -167,21 +186,27 @@ class Probe:
         return torch.maximum(torch.minimum(chunk, self.policy.action_high), self.policy.action_low)
 
     def z(self, chunks: torch.Tensor) -> torch.Tensor:
-        """Normalized key feature (z = action: the flat chunk) [..., d_z]."""
+        """The flat chunk in the normalized action space [..., L * d_a]: the units of every distance measured."""
         return self.z_norm.normalize(chunks.flatten(-2))
 
+    def recorded_feature(self, chunks: torch.Tensor) -> torch.Tensor:
+        """The run's raw key feature of chunks [..., L, d_a] as the failure memory records it [..., d_z]."""
+        if self.feature == LEARNED:
+            return self.key_encoder(chunks.reshape(-1, *chunks.shape[-2:])).reshape(*chunks.shape[:-2], -1)
+        return chunks.flatten(-2)
+
     def failures_td(self, base: TensorDict, failed: torch.Tensor | None) -> TensorDict:
-        """``base``'s conditions + the failure memory holding the raw failed chunks [M, N, L, d_a] (N may be 0)."""
+        """``base``'s conditions + the failure memory holding the raw failed chunks [M, N, L, d_a] (N may be 0),
+        laid out as ``FailureMemory`` writes it: N_max slots, the first N filled."""
         td = base.clone()
         M = td.batch_size[0]
-        if failed is None or failed.shape[1] == 0:
-            d_z = self.shape[0] * self.shape[1]
-            td[keys.FAILURE_FEATURES] = torch.zeros(M, 1, d_z)
-            td[keys.FAILURE_MASK] = torch.zeros(M, 1, dtype=torch.bool)
-            return td
-        failed = failed[:, -self.max_failures:]  # FailureMemory drops the oldest beyond N_max
-        td[keys.FAILURE_FEATURES] = failed.flatten(-2)
-        td[keys.FAILURE_MASK] = torch.ones(M, failed.shape[1], dtype=torch.bool)
+        td[keys.FAILURE_FEATURES] = torch.zeros(M, self.max_failures, self.feature_dim)
+        td[keys.FAILURE_MASK] = torch.zeros(M, self.max_failures, dtype=torch.bool)
+        if failed is not None and failed.shape[1] > 0:
+            failed = failed[:, -self.max_failures:]  # FailureMemory drops the oldest beyond N_max
+            n = failed.shape[1]
+            td[keys.FAILURE_FEATURES][:, :n] = self.recorded_feature(failed)
+            td[keys.FAILURE_MASK][:, :n] = True
         return td
 
     def min_d2(self, chunks: torch.Tensor, failed: torch.Tensor) -> torch.Tensor:
@@ -511,6 +536,10 @@ def main(argv=None) -> None:
     parser.add_argument("--out", default="runs/diag")
     parser.add_argument("--demos", default=None, help="the run's demonstrations (default RUN/demos)")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--hole-delta-z", type=float, default=None, metavar="D",
+                        help="the holes' squared radius in the normalized action space, where every distance is "
+                             "measured (default: failures.delta_z of a run whose key feature is the action; "
+                             "required for feature: learned, so that both are measured alike)")
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                         help="recipe overrides of the sampling side (e.g. sampler.corrector.type=smc "
                              "sampler.corrector.particles=8, graph.terms.2.weight=2.0)")
@@ -518,10 +547,8 @@ def main(argv=None) -> None:
     torch.set_num_threads(args.threads)
 
     t0 = time.time()
-    probe = Probe(args.run, args.demos, args.seed, tuple(args.set))
+    probe = Probe(args.run, args.demos, args.seed, tuple(args.set), args.hole_delta_z)
     task = probe.recipe.task
-    if probe.recipe.failures["feature"] != "action":
-        parser.error(f"{args.run}: key feature {probe.recipe.failures['feature']!r}; this probe needs 'action'")
     if task == "door_opening":
         results, md = do_diagnosis(probe, args.failures or DO_FAILURES, args.samples)
     elif task == "button_pressing":
