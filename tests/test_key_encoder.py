@@ -130,3 +130,79 @@ def test_a_run_with_the_learned_feature_trains_and_remembers_its_codes(tmp_path)
     policy.memory.fill(memory)
     assert memory[keys.FAILURE_MASK][:, 0].all()
     assert torch.allclose(memory[keys.FAILURE_FEATURES][:, 0], encoder(action.unsqueeze(1)), atol=1e-6)
+
+
+def _set_spec(offset=None, feature="learned") -> dict:
+    spec = {"type": "set_mlp", "conditions": ["failure_set"], "hidden": [16], "set_hidden": 8,
+            "data": {"source": "recovery", "feature": feature, "delta_z": 1.0}}
+    if offset is not None:
+        spec["offset"] = offset
+    return spec
+
+
+SET_SHAPES = {"failure_set": (4, 2), "failure_set_mask": (4,)}
+
+
+def test_a_set_expert_with_the_learned_feature_compares_in_the_codes_space(reach2d_demos):
+    """offset: code feeds φ E(a^k) − z_i, both in the set's element range: zero where the noisy chunk's code is
+    the failure's; the action-space offset (true) is refused for a code, and is no longer the default."""
+    from ccdp.errors import RecipeError
+    from ccdp.experts import build_expert
+
+    action, observation = _normalizers(reach2d_demos)
+    encoder = fit_key_encoder(reach2d_demos, action, observation, {"steps": 50}, seed=0)
+    expert = build_expert(_set_spec("code"), action_shape=(1, 2), condition_shapes=SET_SHAPES)
+    net = expert.core.net
+    codes = encoder(reach2d_demos[keys.ACTION_CHUNK])
+    expert.normalizers["failure_set"].fit(codes)
+    expert.core.set_action_normalizer(action)
+    chunks = reach2d_demos[keys.ACTION_CHUNK][:5]  # env units [5, 1, 2]
+    noisy = action.normalize(chunks)  # what the denoiser reads
+    with pytest.raises(RuntimeError, match="key encoder"):
+        net.code_of(noisy)
+    net.attach_key_encoder(encoder)
+    element_range = expert.normalizers["failure_set"]
+    expected = Normalizer.normalize(element_range, encoder(chunks))
+    assert torch.allclose(net.code_of(noisy), expected, atol=1e-5)
+    assert "_key_encoder" not in " ".join(expert.state_dict())  # the run's normalizers save the encoder
+
+    assert build_expert(_set_spec(), action_shape=(1, 2), condition_shapes=SET_SHAPES).core.net.offset_kind is None
+    action_expert = build_expert(_set_spec(feature="action"), action_shape=(1, 2), condition_shapes=SET_SHAPES)
+    assert action_expert.core.net.offset_kind == "action"
+    with pytest.raises(RecipeError, match="a learned key feature is a code") as err:
+        build_expert(_set_spec(True), action_shape=(1, 2), condition_shapes=SET_SHAPES)
+    assert err.value.key == "offset"
+    with pytest.raises(RecipeError, match="offset: code reads the learned key feature") as err:
+        build_expert(_set_spec("code", feature="action"), action_shape=(1, 2), condition_shapes=SET_SHAPES)
+    assert err.value.key == "offset"
+    mlp = {"type": "mlp", "conditions": ["failure"], "offset_from": "failure",
+           "data": {"source": "recovery", "feature": "learned"}}
+    with pytest.raises(RecipeError, match="a learned key feature is a code") as err:
+        build_expert(mlp, action_shape=(1, 2), condition_shapes={"failure": (2,)})
+    assert err.value.key == "offset_from"
+
+
+def test_a_learned_run_with_the_code_offset_trains_and_loads_with_its_encoder(tmp_path, capsys):
+    """ccdp_set on reach2d with feature: learned and offset: code through the CLI: the loaded run's set expert
+    holds the run's own key encoder; offset: true with the learned feature is refused with exit 2."""
+    path = tiny_reach2d(tmp_path, "ccdp_set")
+    cfg = yaml.safe_load(path.read_text())
+    cfg["failures"].update(feature="learned", delta_z=1.0, encoder={"steps": 100})
+    cfg["experts"]["recovery"]["data"].update(feature="learned", delta_z=1.0)
+    cfg["experts"]["recovery"]["offset"] = True
+    path.write_text(yaml.safe_dump(cfg))
+    run = tmp_path / "run"
+    capsys.readouterr()
+    assert main(["train", str(path), "--out", str(run)]) == 2
+    message = capsys.readouterr().err
+    assert str(path) in message and "experts.recovery.offset" in message and "Traceback" not in message
+    assert not run.exists()
+
+    cfg["experts"]["recovery"]["offset"] = "code"
+    path.write_text(yaml.safe_dump(cfg))
+    assert main(["train", str(path), "--out", str(run)]) == 0
+    assert main(["eval", str(run), "--episodes", "5", "--out", str(tmp_path / "r.json")]) == 0
+    assert json.loads((tmp_path / "r.json").read_text())["episodes"] == 5
+    trained = load_run(run)
+    net = trained.experts["recovery"].core.net
+    assert net.offset_kind == "code" and net._key_encoder[0] is trained.normalizers.key_encoder

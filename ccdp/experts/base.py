@@ -41,6 +41,7 @@ from ccdp.experts.spec import (  # noqa: F401  (re-exported: factories import th
     spec_conditions,
     spec_int,
     spec_int_list,
+    spec_key_feature,
     spec_nullable,
 )
 

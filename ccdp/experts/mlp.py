@@ -29,11 +29,13 @@ from ccdp.experts.base import (
     spec_conditions,
     spec_int,
     spec_int_list,
+    spec_key_feature,
     spec_nullable,
 )
 from ccdp.errors import RecipeError
 from ccdp.experts.registry import register_expert
 from ccdp.experts.embeddings import ACTIVATIONS, FiLM, TimeEmbedding
+from ccdp.experts.key_encoder import LEARNED
 
 CONDITIONING = ("concat", "film")
 
@@ -146,6 +148,10 @@ def build_mlp(spec: dict, action_shape: tuple, condition_shapes: dict) -> Expert
         if math.prod(condition_shapes.get(offset_from, ())) != width:
             raise RecipeError(f"condition {offset_from!r} must have L·D = {width} values (the action chunk's) "
                               f"to be subtracted from it", key="offset_from")
+        if spec_key_feature(spec) == LEARNED:
+            raise RecipeError("subtracts z from the chunk in the action space, and a learned key feature is a code, "
+                              "not an action (a set_mlp recovery expert's offset: code compares them in the code's "
+                              "space)", key="offset_from")
         offset_from = conditions.index(offset_from)
     nullable = spec_nullable(spec)
     zero_init = spec_bool(spec, "zero_init", False)

@@ -12,10 +12,18 @@ Conditions: ``failure_set`` (the memory's key features [N_max, d_z], ``keys.FAIL
 ``conditions: [failure_set]`` (plus ``observation`` if wanted) and the mask is added here.
 
 Network (DeepSets, Zaheer et al. 2017, with max and mean pooling): each filled slot i is encoded
-by φ([z_i, a^k − z_i, emb(k)]) — the offset a^k − z_i in the action-normalized space when the key
-feature is the action chunk (as the MLP's ``offset_from``), so "near z_i" is a function of one
-vector — and the pooled code [max_i φ, mean_i φ, N/N_max] joins the MLP denoiser's conditions.
-Permutation invariant by construction; empty slots never reach the pooling (tested).
+by φ([z_i, o_i, emb(k)]) with an offset o_i between the noisy chunk and the failure, so that "near z_i" is a
+function of one vector, and the pooled code [max_i φ, mean_i φ, N/N_max] joins the MLP denoiser's conditions.
+Permutation invariant by construction; empty slots never reach the pooling (tested). ``offset``:
+
+- ``true`` (the default when the key feature is the action chunk): o_i = a^k − z_i in the action-normalized
+  space, as the MLP's ``offset_from``;
+- ``code`` (``failures.feature: learned``): o_i = E(a^k) − z_i in the learned code's normalized space, E the
+  run's key encoder (:mod:`ccdp.experts.key_encoder`; frozen, attached from the run's normalizers with
+  :meth:`SetDenoiser.attach_key_encoder`). The learned code is not the action: on button pressing it is the
+  action turned and scaled (an affine fit explains 99.97 % of it), so a^k − z_i compares two different
+  coordinates;
+- ``false``: φ([z_i, emb(k)]).
 
 Normalization: the elements share one per-dimension range (:class:`SetNormalizer`, fitted on every
 filled and empty slot of the training rows); the mask is mapped {0, 1} → {−1, 1} by a fixed range.
@@ -32,14 +40,17 @@ import torch
 from torch import nn
 
 from ccdp.errors import RecipeError
-from ccdp.experts.base import Expert, check_spec_keys, spec_bool, spec_choice, spec_int, spec_int_list
+from ccdp.experts.base import (Expert, check_spec_keys, spec_bool, spec_choice, spec_int, spec_int_list,
+                                spec_key_feature)
 from ccdp.experts.embeddings import ACTIVATIONS, TimeEmbedding
+from ccdp.experts.key_encoder import LEARNED
 from ccdp.experts.mlp import MLPDenoiser, set_offset_map
 from ccdp.experts.normalizer import Normalizer
 from ccdp.experts.registry import register_expert
 from ccdp.experts.unet import UNetDenoiser, unet_options
 
 SET, MASK = "failure_set", "failure_set_mask"
+CODE = "code"  # offset: code, the offset E(a^k) − z_i in a learned key feature's space
 DEFAULT_SET_HIDDEN = 128  # φ's width when a recipe gives no set_hidden
 
 
@@ -78,18 +89,25 @@ class SetDenoiser(nn.Module):
     """
 
     def __init__(self, action_shape, slots: int, element_dim: int, other_dims=(), hidden=(256, 256, 256),
-                 set_hidden: int = DEFAULT_SET_HIDDEN, time_embed: int = 64, activation: str = "mish", offset: bool = True,
-                 zero_init: bool = False, unet: dict | None = None):
+                 set_hidden: int = DEFAULT_SET_HIDDEN, time_embed: int = 64, activation: str = "mish",
+                 offset: bool | str = True, zero_init: bool = False, unet: dict | None = None):
         super().__init__()
         self.action_shape = tuple(action_shape)
         self.slots, self.element_dim = int(slots), int(element_dim)
         width = self.action_shape[0] * self.action_shape[1]
-        self.use_offset = bool(offset)
-        self.offset_from = 0 if self.use_offset else None  # ExpertCore.sync_offset_space maps z into a's space
-        self.register_buffer("offset_scale", torch.ones(width if offset else 0))
-        self.register_buffer("offset_shift", torch.zeros(width if offset else 0))
+        if not (isinstance(offset, bool) or offset == CODE):
+            raise ValueError(f"offset must be true, false or {CODE!r}, got {offset!r}")
+        self.offset_kind = "action" if offset is True else ("code" if offset == CODE else None)
+        self.use_offset = self.offset_kind is not None
+        # ExpertCore.sync_offset_space fills the map into the offset's space: for the action, z_a = scale · z +
+        # shift (z's normalized range -> the action normalizer's); for the code, E(a)'s raw values -> z's range
+        self.offset_from = 0 if self.use_offset else None
+        offset_width = {"action": width, "code": element_dim, None: 0}[self.offset_kind]
+        self.register_buffer("offset_scale", torch.ones(offset_width))
+        self.register_buffer("offset_shift", torch.zeros(offset_width))
+        self._key_encoder: list[nn.Module] = []  # offset: code's E, outside the state dict (the run's normalizers hold it)
         self.time_embedding = TimeEmbedding(time_embed, activation=activation)
-        element_in = element_dim + (width if offset else 0) + time_embed
+        element_in = element_dim + offset_width + time_embed
         act = ACTIVATIONS[activation]
         self.phi = nn.Sequential(nn.Linear(element_in, set_hidden), act(), nn.Linear(set_hidden, set_hidden), act(),
                                  nn.Linear(set_hidden, set_hidden))
@@ -102,9 +120,39 @@ class SetDenoiser(nn.Module):
                                       zero_init=zero_init, **unet)
 
     def set_offset_space(self, condition_normalizer, action_normalizer) -> None:
-        """Map z from the set's element range to the action normalizer's (repeated per waypoint)."""
-        if self.use_offset:
+        """``offset: true``: map z from the set's element range to the action normalizer's (repeated per
+        waypoint). ``offset: code``: map a raw code E(a) into the set's element range."""
+        if self.offset_kind == "action":
             set_offset_map(self, condition_normalizer, action_normalizer)
+        elif self.offset_kind == "code":
+            low, high = condition_normalizer.low, condition_normalizer.high
+            with torch.no_grad():  # c = 2 (E(a) − low) / (high − low) − 1
+                self.offset_scale.copy_(2 / (high - low))
+                self.offset_shift.copy_(-2 * low / (high - low) - 1)
+
+    @property
+    def needs_key_encoder(self) -> bool:
+        return self.offset_kind == "code"
+
+    def attach_key_encoder(self, encoder: nn.Module) -> None:
+        """``offset: code``: the run's key encoder E (frozen; it reads the chunk normalized by the action bounds,
+        as the noisy chunk a^k is here). Kept outside this module's state dict: the run's normalizers save it."""
+        if encoder.chunk_dim != self.action_shape[0] * self.action_shape[1] or encoder.dim != self.element_dim:
+            raise ValueError(f"the key encoder maps {encoder.chunk_dim} values to {encoder.dim}; this expert's "
+                             f"chunks have {self.action_shape[0] * self.action_shape[1]} and its set elements "
+                             f"{self.element_dim}")
+        self._key_encoder[:] = [encoder]
+
+    def code_of(self, noisy_action: torch.Tensor) -> torch.Tensor:
+        """E(a^k) [B, d_z] in the set's element range (``offset: code``)."""
+        if not self._key_encoder:
+            raise RuntimeError("offset: code needs the run's key encoder: attach_key_encoder(normalizers.key_encoder)")
+        encoder = self._key_encoder[0]
+        if next(encoder.parameters()).device != noisy_action.device:
+            encoder.to(noisy_action.device)
+        # E's own chunk normalizer is the action bounds' (fit_key_encoder), so a^k is already in its input range
+        raw = encoder.net(noisy_action.reshape(noisy_action.shape[0], -1))
+        return raw * self.offset_scale + self.offset_shift
 
     def pooled(self, noisy_action: torch.Tensor, t: torch.Tensor, members: torch.Tensor,
                mask: torch.Tensor) -> torch.Tensor:
@@ -124,9 +172,11 @@ class SetDenoiser(nn.Module):
         filled = mask.reshape(batch, self.slots) > 0
         row, slot = filled.nonzero(as_tuple=True)
         element = z[row, slot]  # [M, d_z]: the filled slots, row-major
-        if self.use_offset:
+        if self.offset_kind == "action":
             z_action = element * self.offset_scale + self.offset_shift
             element = torch.cat([element, noisy_action.reshape(batch, -1).index_select(0, row) - z_action], dim=-1)
+        elif self.offset_kind == "code":
+            element = torch.cat([element, self.code_of(noisy_action).index_select(0, row) - element], dim=-1)
         first, rest = self.phi[0], self.phi[1:]
         width = element.shape[-1]
         time_part = nn.functional.linear(self.time_embedding(t), first.weight[:, width:], first.bias)  # [B, h]
@@ -145,7 +195,8 @@ class SetDenoiser(nn.Module):
 def build_set_mlp(spec: dict, action_shape: tuple, condition_shapes: dict) -> Expert:
     """Recipe keys: ``conditions`` (``failure_set`` first, then e.g. ``observation``), ``hidden``
     ([256, 256, 256]), ``set_hidden`` (128), ``time_embed`` (64), ``activation`` (mish | silu),
-    ``offset`` (true when the key feature is the action chunk), ``zero_init`` (false; with ``residual``)."""
+    ``offset`` (true | code | false; true when the key feature is the action chunk), ``zero_init`` (false; with
+    ``residual``)."""
     check_spec_keys(spec, ("hidden", "set_hidden", "time_embed", "activation", "offset", "zero_init"),
                     kind="expert type 'set_mlp'")
     return _build_set_expert(spec, action_shape, condition_shapes, "set_mlp",
@@ -175,12 +226,19 @@ def _build_set_expert(spec: dict, action_shape: tuple, condition_shapes: dict, k
     slots = int(condition_shapes[MASK][0])
     element_dim = math.prod(condition_shapes[SET]) // slots
     width = action_shape[0] * action_shape[1]
-    offset = spec.get("offset", element_dim == width)
-    if not isinstance(offset, bool):
-        raise RecipeError(f"must be true or false, got {offset!r}", key="offset")
-    if offset and element_dim != width:
+    feature = spec_key_feature(spec)
+    offset = spec.get("offset", element_dim == width and feature != LEARNED)
+    if not (isinstance(offset, bool) or offset == CODE):
+        raise RecipeError(f"must be true, code or false, got {offset!r}", key="offset")
+    if offset is True and feature == LEARNED:
+        raise RecipeError("offset: true subtracts z from the chunk in the action space, and a learned key feature "
+                          "is a code, not an action (offset: code compares them in the code's space)", key="offset")
+    if offset is True and element_dim != width:
         raise RecipeError(f"offset needs a key feature of L·D = {width} values (the action chunk's), the failure "
                           f"memory holds {element_dim}", key="offset")
+    if offset == CODE and feature != LEARNED:
+        raise RecipeError(f"offset: code reads the learned key feature's encoder; this expert's recovery data has "
+                          f"feature {feature!r} (failures.feature: learned)", key="offset")
     others = conditions[1:]
     net = SetDenoiser(action_shape, slots, element_dim, [math.prod(condition_shapes[c]) for c in others],
                       set_hidden=spec_int(spec, "set_hidden", DEFAULT_SET_HIDDEN),

@@ -101,6 +101,16 @@ def spec_choice(spec: Mapping[str, Any], key: str, default: str, choices: Iterab
     return value
 
 
+def spec_key_feature(spec: Mapping[str, Any]) -> str | None:
+    """The key feature of the expert's recovery data (``data: {source: recovery, feature: ...}``, one source or a
+    list), or None where no such source names one (an expert built outside a recipe)."""
+    data = spec.get("data")
+    sources = data if isinstance(data, (list, tuple)) else [data]
+    features = {s.get("feature") for s in sources if isinstance(s, Mapping) and s.get("source") == "recovery"}
+    features.discard(None)
+    return features.pop() if len(features) == 1 else None
+
+
 def net_condition_dims(conditions: Sequence[str], condition_shapes: Mapping[str, Any], nullable: bool) -> list[int]:
     """Width of each condition as the net receives it: ``d_c``, plus 1 (the presence flag) if nullable."""
     return [_flat_dim(condition_shapes[c]) + int(nullable) for c in conditions]

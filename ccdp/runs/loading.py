@@ -45,6 +45,9 @@ class TrainedRun:
     experts: dict[str, Expert]
     normalizers: Normalizers
 
+    def __post_init__(self):
+        self.normalizers.attach_to(self.experts)
+
 
 def load_run(path: str | Path, device: str | torch.device | None = None, recipe: Recipe | None = None) -> TrainedRun:
     """A finished run; its experts and normalizers on ``device`` (default: the CPU). Checkpoints are read onto the

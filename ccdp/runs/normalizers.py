@@ -33,6 +33,18 @@ class Normalizers(torch.nn.Module):
         self.action, self.observation, self.key_feature = action, observation, key_feature
         self.key_encoder = key_encoder
 
+    def attach_to(self, experts: dict) -> None:
+        """Give the key encoder to every expert that compares chunks in the learned code's space (a set expert
+        with ``offset: code``); it stays here, in normalizers.pt, and out of the experts' checkpoints."""
+        for name, expert in experts.items():
+            net = getattr(getattr(expert, "core", None), "net", None)
+            if not getattr(net, "needs_key_encoder", False):
+                continue
+            if self.key_encoder is None:
+                raise CheckpointError(f"expert {name!r} compares chunks in a learned key feature's space "
+                                      "(offset: code), and the run has no key encoder (failures.feature: learned)")
+            net.attach_key_encoder(self.key_encoder)
+
     @classmethod
     def fit(cls, demos: TensorDict, feature: str, action_bounds, task: str | None = None,
             encoder: dict | None = None, seed: int = 0) -> "Normalizers":

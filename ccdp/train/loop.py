@@ -79,6 +79,7 @@ def train_run(recipe: Recipe, run: str | Path, demos: TensorDict, *, resume: boo
     make_logger(logger, run / LOGS_DIR, check_only=True)  # an unavailable logger is refused before any work
     experts = build_networks(recipe)
     plan = prepared if prepared is not None else plan_training(recipe, run, demos, resume, experts)  # 1. plan
+    plan.normalizers.attach_to(experts)
     compiled = recipe.plan
     distributed.barrier()  # every process has read the run before rank 0 writes it
     out = _RunWriter(run, recipe, plan, experts, logger, enabled=distributed.is_main())
