@@ -46,7 +46,8 @@ class TrainedRun:
     normalizers: Normalizers
 
     def __post_init__(self):
-        self.normalizers.attach_to(self.experts)
+        if self.normalizers is not None:  # a run assembled by hand may carry none (its experts need none then)
+            self.normalizers.attach_to(self.experts)
 
 
 def load_run(path: str | Path, device: str | torch.device | None = None, recipe: Recipe | None = None) -> TrainedRun:

@@ -2,7 +2,8 @@
 # z = E(chunk), the code of a chunk autoencoder whose decoder also sees the state (ccdp/experts/key_encoder.py),
 # scaled so that δ_z = 1 is the demonstrations' near / far boundary. No task code. The demonstrations press
 # one button anywhere in a continuous range, so that boundary says little about when two presses are one:
-# δ_z = 0.25 was chosen on 100 val scenarios (0.1: 80, 0.25: 88, 0.5: 87, 1.0: 71; docs/results/history.md).
+# δ_z = 0.25 was chosen on 100 val scenarios, with the expert of the time (0.1: 80, 0.25: 88, 0.5: 87, 1.0: 71;
+# docs/results/history.md).
 # The code is the press point turned and scaled (benchmarks/studies/learned_code_geometry.py), so the set
 # expert compares each failure with the noisy chunk in the code's space (offset: code): its hole ratio is
 # 0.05-0.07 there, against 0.39 with the action-space offset a^k - z_i (docs/results/history.md).
