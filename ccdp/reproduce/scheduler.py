@@ -145,14 +145,16 @@ def _stop(pool) -> None:
     :data:`STOP_GRACE_S`."""
     import multiprocessing
     import signal
+    import time
 
     pool.shutdown(wait=False, cancel_futures=True)
     children = multiprocessing.active_children()
     for child in children:
         with contextlib.suppress(ProcessLookupError):
             os.kill(child.pid, signal.SIGINT)
+    deadline = time.monotonic() + STOP_GRACE_S  # one grace period for all of them, not one each
     for child in children:
-        child.join(STOP_GRACE_S)
+        child.join(max(0.0, deadline - time.monotonic()))
         if child.is_alive():
             child.kill()
 
